@@ -145,9 +145,11 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
 
 
 @njit(cache=True, fastmath=FAST, inline="always")
-def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm, reach_extra, dt):
+def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm,
+                   cohesive_material, reach_extra, dt):
     """Force and torque (6-tuple) of all walls on particle i, updating its wall history.
 
+    ``cohesive_material`` (a compile-time constant where called) gates ``wall_cohesive``.
     Returns (fx, fy, fz, tx, ty, tz, worst) with worst = largest xi / R_i met.
     """
     fx = 0.0
@@ -160,7 +162,7 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
     r = kin[i, 3]
     for w in range(wall_kind.shape[0]):
         overlap, nx, ny, nz = wall_contact(wall_kind[w], wall_geometry[w], kin[i, 0], kin[i, 1], kin[i, 2], r)
-        cohesive = wall_cohesive[w]
+        cohesive = cohesive_material and wall_cohesive[w]
         reach = reach_extra if cohesive else 0.0
         if overlap <= -reach:
             if wall_flags[i, w] != 0:
@@ -200,7 +202,7 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
 
 @njit(cache=True, inline="always")
 def particle_force(i, kin, masses, buf, spans, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr,
-                   prm, reach_extra, dt):
+                   prm, cohesive_material, reach_extra, dt):
     """Total force and torque on particle i: its chunk-buffer entries (cleared for the next
     ``pair_forces``) + gravity + walls.
 
@@ -226,7 +228,8 @@ def particle_force(i, kin, masses, buf, spans, gravity, wall_kind, wall_geometry
     worst = 0.0
     if wall_kind.shape[0] > 0:
         gx, gy, gz, tx, ty, tz, worst = wall_forces_on(
-            i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm, reach_extra, dt)
+            i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm,
+            cohesive_material, reach_extra, dt)
         fx += gx
         fy += gy
         fz += gz

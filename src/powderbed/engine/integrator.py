@@ -105,13 +105,16 @@ def kick_drift(velocities, omegas, force, torque, inv_mass, inv_inertia, dt, per
 @njit(cache=True, parallel=True)
 def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia, force, torque, buf,
                 spans, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
-                wall_spring, wall_flags, wall_radius_jkr, prm, reach_extra, dt, kick_dt, start_next, with_energy,
-                periodic, box_lo, box_len, reference, half_skin, removal_lo, removal_hi, part_bounds, worst_wall,
-                bad_out, flags_out, energy_out):
+                wall_spring, wall_flags, wall_radius_jkr, prm, cohesive, reach_extra, dt, kick_dt, start_next,
+                with_energy, periodic, box_lo, box_len, reference, half_skin, removal_lo, removal_hi, part_bounds,
+                worst_wall, bad_out, flags_out, energy_out):
     """Per particle: total force and torque, v += kick_dt/2 F/m (the step's second half kick)
     and, with ``start_next``, the next step's first half kick and drift. ``force`` and
     ``torque`` are stored only at the end of a step without ``start_next`` (they are needed
     only for the first half kick of the next call).
+
+    ``cohesive``: the material is cohesive (else no wall applies JKR / van der Waals,
+    whatever ``wall_cohesive`` says).
 
     Per chunk c: ``worst_wall[c]`` largest wall overlap / R, ``bad_out[c]`` 1 on a
     non-finite velocity, ``flags_out[c]`` 1 if a rebuild is needed, ``energy_out[c]`` (with
@@ -125,9 +128,17 @@ def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia,
         flag = 0
         energy = 0.0
         for i in range(part_bounds[c], part_bounds[c + 1]):
-            fx, fy, fz, qx, qy, qz, w = particle_force(
-                i, kin, masses, buf, spans, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm,
-                reach_extra, dt)
+            # the cohesion switch is a compile-time constant of each inlined copy, as in
+            # ``pair_forces``: the non-cohesive copy carries no JKR code (whose cube roots the
+            # compiler would otherwise hoist out of the wall loop and evaluate for every particle)
+            if cohesive:
+                fx, fy, fz, qx, qy, qz, w = particle_force(
+                    i, kin, masses, buf, spans, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
+                    wall_spring, wall_flags, wall_radius_jkr, prm, True, reach_extra, dt)
+            else:
+                fx, fy, fz, qx, qy, qz, w = particle_force(
+                    i, kin, masses, buf, spans, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
+                    wall_spring, wall_flags, wall_radius_jkr, prm, False, 0.0, dt)
             if w > worst:
                 worst = w
             im = inv_mass[i]
@@ -212,7 +223,7 @@ def compute_forces(positions, velocities, omegas, radii, kin, masses, inertia, i
     # no kick (kick_dt = 0) and no drift: the removal bounds and skin are not consulted
     finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia, force, torque, buf, spans,
                 gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags,
-                wall_radius_jkr, prm, reach_extra, 0.0, 0.0, False, False, periodic, box_lo, box_len, reference,
+                wall_radius_jkr, prm, cohesive, reach_extra, 0.0, 0.0, False, False, periodic, box_lo, box_len, reference,
                 np.inf, box_lo, box_lo, part_bounds, worst_wall, scratch, scratch, np.zeros(n_chunks))
     return max(worst_pair.max(), worst_wall.max())
 
@@ -245,7 +256,7 @@ def _advance_steps(n_steps, step_offset, resume_after_drift, velocities, omegas,
         check_energy = (step_offset + step + 1) % ENERGY_CHECK_EVERY == 0
         finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia, force, torque, buf,
                     spans, gravity, wall_kind, wall_geometry, wall_velocity,
-                    wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm, reach_extra, dt, dt, start_next,
+                    wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm, cohesive, reach_extra, dt, dt, start_next,
                     check_energy, periodic, box_lo, box_len, reference, half_skin, removal_lo, removal_hi,
                     part_bounds, worst_wall, bad_out, flags_out, energy_out)
         if bad_out.max() > 0:
