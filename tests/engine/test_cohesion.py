@@ -78,3 +78,18 @@ def test_approaching_pair_snaps_into_contact_and_rests_at_the_jkr_equilibrium():
     xi_eq = brentq(net_repulsion, 1e-12, 1e-6, xtol=1e-20)
     assert overlap == pytest.approx(xi_eq, rel=1e-4)
     assert np.abs(sim.velocities).max() < 1e-9
+
+
+@pytest.mark.parametrize("gap", [0.5e-6, 0.99e-6, 1.01e-6])
+def test_wall_van_der_waals_holds_to_d_max_beside_a_particle_out_of_reach(gap):
+    """A wall attracts a sphere up to D_max and not beyond, also with a particle far from
+    the wall in the same kernel (for cohesive material only particles within reach of a
+    wall enter the wall loop)."""
+    mat = Material(surface_energy=GAMMA)
+    sim = Simulation(mat, dt=1e-11, **OPEN)
+    sim.add_wall(PlaneWall(z=0.0))
+    sim.add_particles([[0, 0, RADIUS + gap], [10 * RADIUS, 0, 20 * RADIUS]], [RADIUS, RADIUS])
+    f = force_after_one_step(sim)
+    expected = mat.hamaker_constant * RADIUS / (6 * (gap + mat.vdw_min_distance) ** 2) if gap <= 1e-6 else 0.0
+    assert np.all(f[1] == 0.0)
+    assert -f[0, 2] == pytest.approx(expected, rel=1e-6, abs=1e-30)
