@@ -413,6 +413,8 @@ class Simulation:
             spring, flags, radius_jkr = history.import_entries(row_start, nbr, p.ids, *self._pending_history)
         else:
             spring, flags, radius_jkr = np.zeros((nbr.size, 3)), np.zeros(nbr.size, np.uint8), np.zeros(nbr.size)
+        history.contacts_first(row_start, nbr, spring, flags, radius_jkr, p.positions, p.radii, self._box.periodic,
+                               box_len)
         self._pending_history = None
         self.rebuild_count += 1
         self._list = {"row_start": row_start, "neighbours": nbr, "spring": spring, "flags": flags,
