@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from powderbed.engine.neighbours import minimum_image
+from powderbed.engine.neighbours import spheres_overlap
 
 
 @njit(cache=True)
@@ -95,14 +95,8 @@ def contacts_first(row_start, neighbours, spring, flags, radius_jkr, positions, 
         # first group (rows hold a few entries, so the shifts are short)
         w = row_start[i]
         for p in range(row_start[i], row_start[i + 1]):
-            if flags[p] == 0:
-                j = neighbours[p]
-                dx = minimum_image(positions[i, 0] - positions[j, 0], box_len[0], periodic[0])
-                dy = minimum_image(positions[i, 1] - positions[j, 1], box_len[1], periodic[1])
-                dz = minimum_image(positions[i, 2] - positions[j, 2], box_len[2], periodic[2])
-                r = radii[i] + radii[j]
-                if dx * dx + dy * dy + dz * dz >= r * r:
-                    continue
+            if flags[p] == 0 and not spheres_overlap(positions, radii, i, neighbours[p], periodic, box_len):
+                continue
             if p != w:
                 nb, f, a = neighbours[p], flags[p], radius_jkr[p]
                 s0, s1, s2 = spring[p, 0], spring[p, 1], spring[p, 2]

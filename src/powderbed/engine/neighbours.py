@@ -212,17 +212,22 @@ def split_rows(row_start, neighbours, n_chunks):
     return bounds, spans
 
 
+@njit(cache=True, inline="always")
+def spheres_overlap(positions, radii, i, j, periodic, box_len):
+    """True when spheres i and j overlap (xi > 0), minimum image on periodic axes."""
+    dx = minimum_image(positions[i, 0] - positions[j, 0], box_len[0], periodic[0])
+    dy = minimum_image(positions[i, 1] - positions[j, 1], box_len[1], periodic[1])
+    dz = minimum_image(positions[i, 2] - positions[j, 2], box_len[2], periodic[2])
+    r = radii[i] + radii[j]
+    return dx * dx + dy * dy + dz * dz < r * r
+
+
 @njit(cache=True)
 def count_contacts(positions, radii, row_start, neighbours, periodic, box_len):
     """Number of listed pairs that overlap (xi > 0)."""
     total = 0
     for i in range(row_start.shape[0] - 1):
         for p in range(row_start[i], row_start[i + 1]):
-            j = neighbours[p]
-            dx = minimum_image(positions[i, 0] - positions[j, 0], box_len[0], periodic[0])
-            dy = minimum_image(positions[i, 1] - positions[j, 1], box_len[1], periodic[1])
-            dz = minimum_image(positions[i, 2] - positions[j, 2], box_len[2], periodic[2])
-            r = radii[i] + radii[j]
-            if dx * dx + dy * dy + dz * dz < r * r:
+            if spheres_overlap(positions, radii, i, neighbours[p], periodic, box_len):
                 total += 1
     return total
