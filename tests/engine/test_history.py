@@ -15,7 +15,7 @@ def test_contacts_first_is_a_stable_partition_of_each_row():
     positions = rng.random((n, 3)) * 1e-4
     radii = np.full(n, 1.5e-5)
     neighbours = rng.integers(0, n, p_total).astype(np.int32)
-    spring = rng.normal(size=(p_total, 3))
+    spring = rng.normal(size=(3, p_total))
     flags = ((rng.random(p_total) < 0.3) * rng.integers(1, 4, p_total)).astype(np.uint8)
     radius_jkr = rng.random(p_total)
     owner = np.repeat(np.arange(n), counts)
@@ -26,7 +26,8 @@ def test_contacts_first_is_a_stable_partition_of_each_row():
     for i in range(n):
         row = range(row_start[i], row_start[i + 1])
         order += [p for p in row if first[p]] + [p for p in row if not first[p]]
-    expected = [a[np.array(order, dtype=np.int64)] for a in (neighbours, spring, flags, radius_jkr)]
+    order = np.array(order, dtype=np.int64)
+    expected = [neighbours[order], spring[:, order], flags[order], radius_jkr[order]]
     contacts_first(row_start, neighbours, spring, flags, radius_jkr, positions, radii,
                    np.zeros(3, dtype=np.bool_), np.ones(3))
     for got, want in zip((neighbours, spring, flags, radius_jkr), expected):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 from powderbed.engine.laws import contact_force
@@ -20,8 +21,36 @@ from powderbed.engine.walls import KIND_BLADE, wall_contact
 FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 
-@njit(cache=True, parallel=True, fastmath=FAST)
-def pair_forces(kin, row_start, neighbours, spring, flags, radius_jkr, bounds, buf, prm, cohesive,
+#: pairs per block of the vectorised (non-cohesive) pair loop
+PAIR_BLOCK = 256
+#: fields of the per-pair results the vectorised loop leaves in ``scratch``: force on i
+#: (3), torque on i (3), torque on j (3), overlap / min(R_i, R_j)
+SCRATCH_FIELDS = 10
+
+
+def scratch_width(row_start) -> int:
+    """Width of the per-chunk scratch of ``pair_forces``: a block holds PAIR_BLOCK pairs or one longer row."""
+    lengths = row_start[1:] - row_start[:-1]
+    return max(PAIR_BLOCK, int(lengths.max()) if lengths.size else 0)
+
+
+@njit(cache=True, fastmath=FAST, error_model="numpy", forceinline=True)
+def dry_contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, prm, dt, sx, sy, sz, flags):
+    """``laws.contact_force`` without cohesion (same arguments and results, less the JKR radius).
+
+    A function of its own that LLVM inlines (``forceinline``), not numba (``inline``): a
+    numba-level inline of a tuple-returning function makes the parfor lowering assume the
+    arrays may alias, and without ``noalias`` LLVM cannot vectorise the pair loop. The
+    numpy error model leaves no exception exit in the loop (a division by zero gives inf,
+    which the stability guard reports).
+    """
+    fx, fy, fz, tx, ty, tz, sx, sy, sz, flags, _ = contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, False, prm, dt,
+                                                                 sx, sy, sz, flags, 0.0)
+    return fx, fy, fz, tx, ty, tz, sx, sy, sz, flags
+
+
+@njit(cache=True, parallel=True, fastmath=FAST, error_model="numpy")
+def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, prm, cohesive,
                 reach_extra, dt, periodic, box_len, overlap_limit, worst_overlap):
     """Pair contact forces added to per-chunk buffers ``buf`` (chunks, N, 6): force (N), torque (N m).
 
@@ -29,32 +58,134 @@ def pair_forces(kin, row_start, neighbours, spring, flags, radius_jkr, bounds, b
     entries it reads, so no separate pass over the buffers is needed).
 
     ``kin``: (N, KIN_COLUMNS) kinematics (see ``state.ParticleArrays.kinematics``): one
-    cache line or two per neighbour instead of one per array.
+    cache line or two per neighbour instead of one per array. ``owner[p]``: the row
+    (particle i) of list entry p. ``spring``: (3, P) tangential springs (m).
+    ``scratch``: (chunks, SCRATCH_FIELDS, >= scratch_width) work space.
 
     ``reach_extra``: interaction range beyond contact (m), D_max when cohesive else 0.
     ``worst_overlap[c]`` receives the largest xi / min(R_i, R_j) above ``overlap_limit``
     met by chunk c (0 if none).
     """
+    px = 1 if periodic[0] else 0
+    py = 1 if periodic[1] else 0
+    pz = 1 if periodic[2] else 0
+    lx, ly, lz = box_len[0], box_len[1], box_len[2]
+    if cohesive:
+        # the JKR Newton iteration is a loop of its own: this path stays row by row, scalar
+        for c in prange(bounds.shape[0] - 1):
+            worst_overlap[c] = _pair_rows(bounds[c], bounds[c + 1], kin, row_start, neighbours, spring, flags,
+                                          radius_jkr, buf[c], prm, True, reach_extra, dt, px, py, pz, lx, ly,
+                                          lz, overlap_limit)
+        return
+    # Non-cohesive: blocks of whole rows (about PAIR_BLOCK pairs); the contact law runs over
+    # a block's pairs in one branch-free loop that LLVM vectorises (SIMD gathers of the
+    # particles' kinematics), leaving the results in scratch[c]; a scalar loop then adds
+    # them to the rows' and partners' buffer entries. LLVM vectorises the first loop only
+    # while the parfor gets ``noalias`` arrays, i.e. while this prange body makes no array,
+    # bool or tuple variable that the parfor alias analysis counts as an alias: no array
+    # views or slices (index buf / scratch in full), no bool variables, no numba-inlined
+    # function returning a tuple (hence ``dry_contact_force``), unsigned per-pair indices
+    # (no negative-index wrap-around, so the history is read and written with unit stride).
     for c in prange(bounds.shape[0] - 1):
-        # the cohesion switch is a compile-time constant of each inlined copy, so the
-        # non-cohesive loop carries no JKR / van der Waals code
-        if cohesive:
-            worst_overlap[c] = _pair_rows(bounds[c], bounds[c + 1], kin, row_start, neighbours, spring, flags,
-                                          radius_jkr, buf[c], prm, True, reach_extra, dt, periodic, box_len,
-                                          overlap_limit)
-        else:
-            worst_overlap[c] = _pair_rows(bounds[c], bounds[c + 1], kin, row_start, neighbours, spring, flags,
-                                          radius_jkr, buf[c], prm, False, 0.0, dt, periodic, box_len,
-                                          overlap_limit)
+        worst = 0.0
+        r = bounds[c]
+        row_hi = bounds[c + 1]
+        while r < row_hi:
+            k0 = row_start[r]
+            r_end = r + 1
+            while r_end < row_hi and row_start[r_end + 1] - k0 <= PAIR_BLOCK:
+                r_end += 1
+            base = np.uint64(k0)
+            for q in range(row_start[r_end] - k0):
+                k = base + np.uint64(q)
+                qu = np.uint64(q)
+                i = owner[k]
+                j = neighbours[k]
+                dx = minimum_image(kin[i, 0] - kin[j, 0], lx, px)
+                dy = minimum_image(kin[i, 1] - kin[j, 1], ly, py)
+                dz = minimum_image(kin[i, 2] - kin[j, 2], lz, pz)
+                ri = kin[i, 3]
+                rj = kin[j, 3]
+                r_sum = ri + rj
+                dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+                inv = 1.0 / dist
+                nx = dx * inv
+                ny = dy * inv
+                nz = dz * inv
+                overlap = r_sum - dist
+                arm_i = ri - 0.5 * overlap
+                arm_j = rj - 0.5 * overlap
+                # relative velocity at the contact point: v_i - v_j - (arm_i w_i + arm_j w_j) x n
+                wx = arm_i * kin[i, 7] + arm_j * kin[j, 7]
+                wy = arm_i * kin[i, 8] + arm_j * kin[j, 8]
+                wz = arm_i * kin[i, 9] + arm_j * kin[j, 9]
+                vx = kin[i, 4] - kin[j, 4] - (wy * nz - wz * ny)
+                vy = kin[i, 5] - kin[j, 5] - (wz * nx - wx * nz)
+                vz = kin[i, 6] - kin[j, 6] - (wx * ny - wy * nx)
+                (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl) = dry_contact_force(
+                    nx, ny, nz, overlap, vx, vy, vz, ri * rj / r_sum, prm, dt,
+                    spring[0, k], spring[1, k], spring[2, k], flags[k])
+                spring[0, k] = sx
+                spring[1, k] = sy
+                spring[2, k] = sz
+                flags[k] = fl
+                # torque on i: (-arm_i n) x F_t; on j: (arm_j n) x (-F_t)
+                cx = ny * tz - nz * ty
+                cy = nz * tx - nx * tz
+                cz = nx * ty - ny * tx
+                scratch[c, 0, qu] = fx
+                scratch[c, 1, qu] = fy
+                scratch[c, 2, qu] = fz
+                scratch[c, 3, qu] = -arm_i * cx
+                scratch[c, 4, qu] = -arm_i * cy
+                scratch[c, 5, qu] = -arm_i * cz
+                scratch[c, 6, qu] = -arm_j * cx
+                scratch[c, 7, qu] = -arm_j * cy
+                scratch[c, 8, qu] = -arm_j * cz
+                scratch[c, 9, qu] = overlap / min(ri, rj)
+            for i in range(r, r_end):
+                fix = 0.0
+                fiy = 0.0
+                fiz = 0.0
+                tix = 0.0
+                tiy = 0.0
+                tiz = 0.0
+                for k in range(row_start[i], row_start[i + 1]):
+                    q = k - k0
+                    j = neighbours[k]
+                    fx = scratch[c, 0, q]
+                    fy = scratch[c, 1, q]
+                    fz = scratch[c, 2, q]
+                    fix += fx
+                    fiy += fy
+                    fiz += fz
+                    tix += scratch[c, 3, q]
+                    tiy += scratch[c, 4, q]
+                    tiz += scratch[c, 5, q]
+                    buf[c, j, 0] -= fx
+                    buf[c, j, 1] -= fy
+                    buf[c, j, 2] -= fz
+                    buf[c, j, 3] += scratch[c, 6, q]
+                    buf[c, j, 4] += scratch[c, 7, q]
+                    buf[c, j, 5] += scratch[c, 8, q]
+                    if scratch[c, 9, q] > worst:
+                        worst = scratch[c, 9, q]
+                buf[c, i, 0] += fix
+                buf[c, i, 1] += fiy
+                buf[c, i, 2] += fiz
+                buf[c, i, 3] += tix
+                buf[c, i, 4] += tiy
+                buf[c, i, 5] += tiz
+            r = r_end
+        worst_overlap[c] = worst if worst > overlap_limit else 0.0
 
 
 @njit(cache=True, fastmath=FAST, inline="always")
 def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius_jkr, fb, prm, cohesive,
-               reach_extra, dt, periodic, box_len, overlap_limit):
+               reach_extra, dt, px, py, pz, lx, ly, lz, overlap_limit):
     """Contact forces of the list rows row_lo <= i < row_hi into the force buffer ``fb``
-    (N, 6); returns the largest xi / min(R_i, R_j) above ``overlap_limit`` (0 if none)."""
-    px, py, pz = periodic[0], periodic[1], periodic[2]
-    lx, ly, lz = box_len[0], box_len[1], box_len[2]
+    (N, 6); returns the largest xi / min(R_i, R_j) above ``overlap_limit`` (0 if none).
+    ``px, py, pz``: 1 on periodic axes; ``lx, ly, lz`` box lengths (m)."""
     worst = 0.0
     for i in range(row_lo, row_hi):
         xi_ = kin[i, 0]
@@ -85,9 +216,9 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
             if d2 >= reach * reach:
                 if flags[p] != 0:
                     flags[p] = 0
-                    spring[p, 0] = 0.0
-                    spring[p, 1] = 0.0
-                    spring[p, 2] = 0.0
+                    spring[0, p] = 0.0
+                    spring[1, p] = 0.0
+                    spring[2, p] = 0.0
                     radius_jkr[p] = 0.0
                 continue
             dist = math.sqrt(d2)
@@ -108,10 +239,10 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
             r_eff = ri * rj / r_sum
             (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl, a) = contact_force(
                 nx, ny, nz, overlap, vx, vy, vz, r_eff, cohesive, prm, dt,
-                spring[p, 0], spring[p, 1], spring[p, 2], flags[p], radius_jkr[p])
-            spring[p, 0] = sx
-            spring[p, 1] = sy
-            spring[p, 2] = sz
+                spring[0, p], spring[1, p], spring[2, p], flags[p], radius_jkr[p])
+            spring[0, p] = sx
+            spring[1, p] = sy
+            spring[2, p] = sz
             if fl != flags[p]:
                 flags[p] = fl
             if cohesive:

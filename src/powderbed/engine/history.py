@@ -1,7 +1,9 @@
 """Per-pair contact history keyed by the particle-id pair.
 
 The history of a pair (tangential spring displacement (m), flag bits, JKR contact
-radius (m)) lives beside its Verlet-list entry. At a rebuild the active entries are
+radius (m)) lives beside its Verlet-list entry; the spring is stored per component,
+``spring[d, p]`` (shape (3, P)), so the vectorised pair loop reads and writes it with unit
+stride. At a rebuild the active entries are
 exported keyed by (smaller id, larger id), with the spring oriented from the smaller
 id's side, and looked up for the new list, so history survives re-sorting, rebuilds
 and removal of other particles.
@@ -17,7 +19,8 @@ from powderbed.engine.neighbours import spheres_overlap
 
 @njit(cache=True)
 def export_active(row_start, neighbours, ids, spring, flags, radius_jkr):
-    """Active entries (flags != 0) as (id_lo, id_hi, spring (P,3), flags, a), sorted by key."""
+    """Active entries (flags != 0) as (id_lo, id_hi, spring (K, 3), flags, a), sorted by key;
+    ``spring`` is the list's (3, P) array."""
     n = row_start.shape[0] - 1
     m = 0
     for p in range(neighbours.shape[0]):
@@ -41,7 +44,7 @@ def export_active(row_start, neighbours, ids, spring, flags, radius_jkr):
             id_lo[k] = a
             id_hi[k] = b
             for d in range(3):
-                s_out[k, d] = sign * spring[p, d]
+                s_out[k, d] = sign * spring[d, p]
             f_out[k] = flags[p]
             a_out[k] = radius_jkr[p]
             k += 1
@@ -51,10 +54,11 @@ def export_active(row_start, neighbours, ids, spring, flags, radius_jkr):
 
 @njit(cache=True, parallel=True)
 def import_entries(row_start, neighbours, ids, id_lo, id_hi, spring_in, flags_in, radius_in):
-    """History arrays (spring (P,3), flags (P,), a (P,)) for a new list from exported entries."""
+    """History arrays (spring (3, P), flags (P,), a (P,)) for a new list from exported
+    entries (spring (K, 3))."""
     n = row_start.shape[0] - 1
     p_total = neighbours.shape[0]
-    spring = np.zeros((p_total, 3))
+    spring = np.zeros((3, p_total))
     flags = np.zeros(p_total, dtype=np.uint8)
     radius_jkr = np.zeros(p_total)
     m = id_lo.shape[0]
@@ -73,7 +77,7 @@ def import_entries(row_start, neighbours, ids, id_lo, id_hi, spring_in, flags_in
             k = np.searchsorted(keys, key)
             if k < m and keys[k] == key:
                 for d in range(3):
-                    spring[p, d] = sign * spring_in[k, d]
+                    spring[d, p] = sign * spring_in[k, d]
                 flags[p] = flags_in[k]
                 radius_jkr[p] = radius_in[k]
     return spring, flags, radius_jkr
@@ -99,14 +103,14 @@ def contacts_first(row_start, neighbours, spring, flags, radius_jkr, positions, 
                 continue
             if p != w:
                 nb, f, a = neighbours[p], flags[p], radius_jkr[p]
-                s0, s1, s2 = spring[p, 0], spring[p, 1], spring[p, 2]
+                s0, s1, s2 = spring[0, p], spring[1, p], spring[2, p]
                 for q in range(p, w, -1):
                     neighbours[q] = neighbours[q - 1]
                     flags[q] = flags[q - 1]
                     radius_jkr[q] = radius_jkr[q - 1]
-                    spring[q, 0] = spring[q - 1, 0]
-                    spring[q, 1] = spring[q - 1, 1]
-                    spring[q, 2] = spring[q - 1, 2]
+                    spring[0, q] = spring[0, q - 1]
+                    spring[1, q] = spring[1, q - 1]
+                    spring[2, q] = spring[2, q - 1]
                 neighbours[w], flags[w], radius_jkr[w] = nb, f, a
-                spring[w, 0], spring[w, 1], spring[w, 2] = s0, s1, s2
+                spring[0, w], spring[1, w], spring[2, w] = s0, s1, s2
             w += 1

@@ -205,8 +205,8 @@ def _fill_kinematics(positions, radii, velocities, omegas, kin):
 
 
 def compute_forces(positions, velocities, omegas, radii, kin, masses, inertia, inv_mass, inv_inertia, force, torque,
-                   row_start, neighbours, spring, flags, radius_jkr, bounds, spans, buf, prm, cohesive, reach_extra,
-                   periodic, box_lo, box_len, overlap_limit, gravity, wall_kind, wall_geometry, wall_velocity,
+                   row_start, neighbours, owner, spring, flags, radius_jkr, bounds, spans, buf, scratch, prm, cohesive,
+                   reach_extra, periodic, box_lo, box_len, overlap_limit, gravity, wall_kind, wall_geometry, wall_velocity,
                    wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, part_bounds, reference):
     """Forces and torques at the current state, contact history not advanced (dt = 0).
 
@@ -216,22 +216,22 @@ def compute_forces(positions, velocities, omegas, radii, kin, masses, inertia, i
     n_chunks = part_bounds.shape[0] - 1
     worst_pair = np.zeros(bounds.shape[0] - 1)
     worst_wall = np.zeros(n_chunks)
-    scratch = np.zeros(n_chunks, dtype=np.int64)
+    unused = np.zeros(n_chunks, dtype=np.int64)
     _fill_kinematics(positions, radii, velocities, omegas, kin)
-    pair_forces(kin, row_start, neighbours, spring, flags, radius_jkr, bounds, buf, prm, cohesive, reach_extra,
-                0.0, periodic, box_len, overlap_limit, worst_pair)
+    pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, prm, cohesive,
+                reach_extra, 0.0, periodic, box_len, overlap_limit, worst_pair)
     # no kick (kick_dt = 0) and no drift: the removal bounds and skin are not consulted
     finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia, force, torque, buf, spans,
                 gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags,
                 wall_radius_jkr, prm, cohesive, reach_extra, 0.0, 0.0, False, False, periodic, box_lo, box_len, reference,
-                np.inf, box_lo, box_lo, part_bounds, worst_wall, scratch, scratch, np.zeros(n_chunks))
+                np.inf, box_lo, box_lo, part_bounds, worst_wall, unused, unused, np.zeros(n_chunks))
     return max(worst_pair.max(), worst_wall.max())
 
 
 @njit(cache=True)
 def _advance_steps(n_steps, step_offset, resume_after_drift, velocities, omegas, kin, masses, inertia, inv_mass,
-                   inv_inertia, force, torque, row_start, neighbours, spring, flags, radius_jkr, bounds, spans, buf,
-                   prm, cohesive, reach_extra, dt, periodic, box_lo, box_len, overlap_limit, gravity, wall_kind,
+                   inv_inertia, force, torque, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, spans,
+                   buf, scratch, prm, cohesive, reach_extra, dt, periodic, box_lo, box_len, overlap_limit, gravity, wall_kind,
                    wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, part_bounds,
                    reference, half_skin, removal_lo, removal_hi, energy_limit):
     """``advance`` without copying the positions out of ``kin``."""
@@ -250,8 +250,8 @@ def _advance_steps(n_steps, step_offset, resume_after_drift, velocities, omegas,
         if flags_out.max() > 0:
             return STATUS_REBUILD, 0, 0.0
     for step in range(n_steps):
-        pair_forces(kin, row_start, neighbours, spring, flags, radius_jkr, bounds, buf, prm, cohesive,
-                    reach_extra, dt, periodic, box_len, overlap_limit, worst_pair)
+        pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, prm,
+                    cohesive, reach_extra, dt, periodic, box_len, overlap_limit, worst_pair)
         start_next = step < n_steps - 1
         check_energy = (step_offset + step + 1) % ENERGY_CHECK_EVERY == 0
         finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia, force, torque, buf,
@@ -276,8 +276,8 @@ def _advance_steps(n_steps, step_offset, resume_after_drift, velocities, omegas,
 
 @njit(cache=True)
 def advance(n_steps, step_offset, resume_after_drift, positions, velocities, omegas, kin, masses, inertia, inv_mass,
-            inv_inertia, force, torque, row_start, neighbours, spring, flags, radius_jkr, bounds, spans, buf, prm,
-            cohesive, reach_extra, dt, periodic, box_lo, box_len, overlap_limit, gravity, wall_kind, wall_geometry,
+            inv_inertia, force, torque, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, spans, buf,
+            scratch, prm, cohesive, reach_extra, dt, periodic, box_lo, box_len, overlap_limit, gravity, wall_kind, wall_geometry,
             wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, part_bounds, reference, half_skin,
             removal_lo, removal_hi, energy_limit):
     """Run up to ``n_steps`` velocity-Verlet steps.
@@ -289,8 +289,8 @@ def advance(n_steps, step_offset, resume_after_drift, positions, velocities, ome
     positions in ``kin`` (one array less to stream per step); ``positions`` receives them at the end.
     """
     result = _advance_steps(n_steps, step_offset, resume_after_drift, velocities, omegas, kin, masses, inertia,
-                            inv_mass, inv_inertia, force, torque, row_start, neighbours, spring, flags, radius_jkr,
-                            bounds, spans, buf, prm, cohesive, reach_extra, dt, periodic, box_lo, box_len,
+                            inv_mass, inv_inertia, force, torque, row_start, neighbours, owner, spring, flags,
+                            radius_jkr, bounds, spans, buf, scratch, prm, cohesive, reach_extra, dt, periodic, box_lo, box_len,
                             overlap_limit, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring,
                             wall_flags, wall_radius_jkr, part_bounds, reference, half_skin, removal_lo, removal_hi,
                             energy_limit)

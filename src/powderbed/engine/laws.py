@@ -64,7 +64,7 @@ def law_parameters(material: Material) -> np.ndarray:
     return p
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def hertz_normal_force(xi, xi_dot, sqrt_r_xi, e_star, a_n):
     """Hertz visco-elastic normal force magnitude (N), SPEC 2.1; never attractive.
 

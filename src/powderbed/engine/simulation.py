@@ -21,6 +21,7 @@ import numba
 import numpy as np
 
 from powderbed.engine import history, neighbours
+from powderbed.engine.forces import SCRATCH_FIELDS, scratch_width
 from powderbed.engine.integrator import (
     STATUS_DONE,
     STATUS_ENERGY,
@@ -412,13 +413,14 @@ class Simulation:
         if self._pending_history is not None:
             spring, flags, radius_jkr = history.import_entries(row_start, nbr, p.ids, *self._pending_history)
         else:
-            spring, flags, radius_jkr = np.zeros((nbr.size, 3)), np.zeros(nbr.size, np.uint8), np.zeros(nbr.size)
+            spring, flags, radius_jkr = np.zeros((3, nbr.size)), np.zeros(nbr.size, np.uint8), np.zeros(nbr.size)
         history.contacts_first(row_start, nbr, spring, flags, radius_jkr, p.positions, p.radii, self._box.periodic,
                                box_len)
         self._pending_history = None
         self.rebuild_count += 1
         self._list = {"row_start": row_start, "neighbours": nbr, "spring": spring, "flags": flags,
-                      "radius_jkr": radius_jkr, "reach": reach}
+                      "radius_jkr": radius_jkr, "reach": reach,
+                      "owner": np.repeat(np.arange(len(p), dtype=nbr.dtype), np.diff(row_start))}
         self._split_work()
 
     def _split_work(self) -> None:
@@ -427,6 +429,7 @@ class Simulation:
         lst["bounds"], lst["spans"] = neighbours.split_rows(lst["row_start"], lst["neighbours"], self.threads)
         lst["part_bounds"] = np.linspace(0, n, self.threads + 1).astype(np.int64)
         lst["buf"] = np.zeros((self.threads, n, 6))
+        lst["scratch"] = np.zeros((self.threads, SCRATCH_FIELDS, scratch_width(lst["row_start"])))
 
     # ---------------------------------------------------------------- stepping
     def _wall_cohesive(self) -> np.ndarray:
@@ -438,7 +441,8 @@ class Simulation:
         p = self._p
         return compute_forces(p.positions, p.velocities, p.omegas, p.radii, p.kinematics, p.masses, p.inertia,
                               p.inv_mass, p.inv_inertia, p.force, p.torque, lst["row_start"], lst["neighbours"],
-                              lst["spring"], lst["flags"], lst["radius_jkr"], lst["bounds"], lst["spans"], lst["buf"],
+                              lst["owner"], lst["spring"], lst["flags"], lst["radius_jkr"], lst["bounds"], lst["spans"],
+                              lst["buf"], lst["scratch"],
                               self._prm, self._cohesive, lst["reach"], self._box.periodic,
                               self._box.lo, self._box.lengths, self.max_overlap_fraction, self._gravity,
                               self._wall_kind, self._wall_geometry, self._wall_velocity, self._wall_cohesive(),
@@ -521,7 +525,8 @@ class Simulation:
         p = self._p
         return advance(n_steps, self.step_count, resume, p.positions, p.velocities, p.omegas, p.kinematics, p.masses,
                        p.inertia, p.inv_mass, p.inv_inertia, p.force, p.torque, lst["row_start"], lst["neighbours"],
-                       lst["spring"], lst["flags"], lst["radius_jkr"], lst["bounds"], lst["spans"], lst["buf"],
+                       lst["owner"], lst["spring"], lst["flags"], lst["radius_jkr"], lst["bounds"], lst["spans"],
+                       lst["buf"], lst["scratch"],
                        self._prm, self._cohesive, lst["reach"], self._dt, self._box.periodic,
                        self._box.lo, self._box.lengths, self.max_overlap_fraction, self._gravity, self._wall_kind,
                        self._wall_geometry, self._wall_velocity, self._wall_cohesive(), p.wall_spring, p.wall_flags,
