@@ -24,8 +24,8 @@ FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: pairs per block of the vectorised (non-cohesive) pair loop
 PAIR_BLOCK = 256
 #: fields of the per-pair results the vectorised loop leaves in ``scratch``: force on i
-#: (3), torque on i (3), torque on j (3), overlap / min(R_i, R_j)
-SCRATCH_FIELDS = 10
+#: (3), n x F_t (3), the lever arms arm_i and arm_j (m), the overlap (m)
+SCRATCH_FIELDS = 9
 
 
 def scratch_width(row_start) -> int:
@@ -96,6 +96,7 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
             while r_end < row_hi and row_start[r_end + 1] - k0 <= PAIR_BLOCK:
                 r_end += 1
             base = np.uint64(k0)
+            deep = 0
             for q in range(row_start[r_end] - k0):
                 k = base + np.uint64(q)
                 qu = np.uint64(q)
@@ -108,7 +109,9 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
                 rj = kin[j, 3]
                 r_sum = ri + rj
                 dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-                inv = 1.0 / dist
+                # one division for 1 / |d| and R* = R_i R_j / (R_i + R_j)
+                w = 1.0 / (dist * r_sum)
+                inv = r_sum * w
                 nx = dx * inv
                 ny = dy * inv
                 nz = dz * inv
@@ -123,26 +126,28 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
                 vy = kin[i, 5] - kin[j, 5] - (wz * nx - wx * nz)
                 vz = kin[i, 6] - kin[j, 6] - (wx * ny - wy * nx)
                 (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl) = dry_contact_force(
-                    nx, ny, nz, overlap, vx, vy, vz, ri * rj / r_sum, prm, dt,
+                    nx, ny, nz, overlap, vx, vy, vz, ri * rj * dist * w, prm, dt,
                     spring[0, k], spring[1, k], spring[2, k], flags[k])
                 spring[0, k] = sx
                 spring[1, k] = sy
                 spring[2, k] = sz
                 flags[k] = fl
-                # torque on i: (-arm_i n) x F_t; on j: (arm_j n) x (-F_t)
-                cx = ny * tz - nz * ty
-                cy = nz * tx - nx * tz
-                cz = nx * ty - ny * tx
                 scratch[c, 0, qu] = fx
                 scratch[c, 1, qu] = fy
                 scratch[c, 2, qu] = fz
-                scratch[c, 3, qu] = -arm_i * cx
-                scratch[c, 4, qu] = -arm_i * cy
-                scratch[c, 5, qu] = -arm_i * cz
-                scratch[c, 6, qu] = -arm_j * cx
-                scratch[c, 7, qu] = -arm_j * cy
-                scratch[c, 8, qu] = -arm_j * cz
-                scratch[c, 9, qu] = overlap / min(ri, rj)
+                scratch[c, 3, qu] = ny * tz - nz * ty
+                scratch[c, 4, qu] = nz * tx - nx * tz
+                scratch[c, 5, qu] = nx * ty - ny * tx
+                scratch[c, 6, qu] = arm_i
+                scratch[c, 7, qu] = arm_j
+                scratch[c, 8, qu] = overlap
+                if overlap > overlap_limit * min(ri, rj):
+                    deep = 1
+            if deep:  # rare: some pair of the block overlaps by more than overlap_limit
+                for k in range(k0, row_start[r_end]):
+                    ratio = scratch[c, 8, k - k0] / min(kin[owner[k], 3], kin[neighbours[k], 3])
+                    if ratio > worst:
+                        worst = ratio
             for i in range(r, r_end):
                 fix = 0.0
                 fiy = 0.0
@@ -156,20 +161,24 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
                     fx = scratch[c, 0, q]
                     fy = scratch[c, 1, q]
                     fz = scratch[c, 2, q]
+                    # torque on i: (-arm_i n) x F_t; on j: (arm_j n) x (-F_t)
+                    cx = scratch[c, 3, q]
+                    cy = scratch[c, 4, q]
+                    cz = scratch[c, 5, q]
+                    arm_i = scratch[c, 6, q]
+                    arm_j = scratch[c, 7, q]
                     fix += fx
                     fiy += fy
                     fiz += fz
-                    tix += scratch[c, 3, q]
-                    tiy += scratch[c, 4, q]
-                    tiz += scratch[c, 5, q]
+                    tix -= arm_i * cx
+                    tiy -= arm_i * cy
+                    tiz -= arm_i * cz
                     buf[c, j, 0] -= fx
                     buf[c, j, 1] -= fy
                     buf[c, j, 2] -= fz
-                    buf[c, j, 3] += scratch[c, 6, q]
-                    buf[c, j, 4] += scratch[c, 7, q]
-                    buf[c, j, 5] += scratch[c, 8, q]
-                    if scratch[c, 9, q] > worst:
-                        worst = scratch[c, 9, q]
+                    buf[c, j, 3] -= arm_j * cx
+                    buf[c, j, 4] -= arm_j * cy
+                    buf[c, j, 5] -= arm_j * cz
                 buf[c, i, 0] += fix
                 buf[c, i, 1] += fiy
                 buf[c, i, 2] += fiz

@@ -216,10 +216,8 @@ def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
             # normal turns slowly, so q is usually tiny: below 1e-16 the scale is 1 to
             # round-off, below 1e-8 its Taylor form 1 + q/2 is exact to 1e-17
             if s_n2 > 1e-16 * s_old2 and s_new2 > 0.0:
-                if s_n2 < 1e-8 * s_new2:
-                    scale = 1.0 + 0.5 * s_n2 / s_new2
-                else:
-                    scale = math.sqrt(s_old2 / s_new2)
+                q = s_n2 / s_new2
+                scale = 1.0 + 0.5 * q if q < 1e-8 else math.sqrt(1.0 + q)
                 sx *= scale
                 sy *= scale
                 sz *= scale
@@ -239,15 +237,16 @@ def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
         cap = prm[P_MU] * f_hertz
         t2 = tx * tx + ty * ty + tz * tz
         if t2 > cap * cap:
-            scale = cap / math.sqrt(t2)
+            # sliding: the force is scaled onto the cap (by cap / |F_t|) and the spring
+            # alone sits exactly on it: s = -F_t,capped / k_t (one division for both)
+            w = cap / (math.sqrt(t2) * k_t)
+            sx = -tx * w
+            sy = -ty * w
+            sz = -tz * w
+            scale = w * k_t
             tx *= scale
             ty *= scale
             tz *= scale
-            # sliding: the spring alone sits exactly on the cap
-            inv_k = -1.0 / k_t
-            sx = tx * inv_k
-            sy = ty * inv_k
-            sz = tz * inv_k
     elif flags & FLAG_TOUCH:
         flags &= ~FLAG_TOUCH
         sx = 0.0
