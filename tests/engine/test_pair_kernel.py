@@ -1,0 +1,113 @@
+"""The vectorised (non-cohesive) pair loop against the row-by-row scalar loop (engine/forces.py).
+
+Both call the same contact law; they differ in how the pairs are walked (blocks of rows,
+SIMD over pairs, a scalar scatter) and in the order of the sums, so forces, torques and the
+updated history must agree to round-off, for any list: pairs in contact and apart, sliding
+and sticking, with and without spring history, across the periodic boundary, rows longer
+than a block, empty rows, and any number of chunks.
+"""
+
+import numpy as np
+import pytest
+
+from powderbed import Material
+from powderbed.engine.forces import PAIR_BLOCK, SCRATCH_FIELDS, _pair_rows, pair_forces, scratch_width
+from powderbed.engine.laws import FLAG_TOUCH, law_parameters
+from powderbed.engine.neighbours import split_rows
+
+R = 15e-6
+BOX = np.array([400e-6, 300e-6, 1.0])
+
+
+def _random_list(rng, n, long_row):
+    """Particles in a periodic box and a half list whose pairs are close (about half in contact)."""
+    pos = rng.random((n, 3)) * BOX
+    pos[:, 2] = rng.random(n) * 200e-6
+    radii = R * (0.7 + 0.6 * rng.random(n))
+    rows = []
+    for i in range(n):
+        count = long_row if i == 3 else int(rng.integers(0, 7))
+        rows.append(rng.choice(np.arange(i + 1, n), size=min(count, n - i - 1), replace=False) if i < n - 1
+                    else np.zeros(0, dtype=np.int64))
+    row_start = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64)
+    neighbours = np.concatenate(rows).astype(np.int32)
+    owner = np.repeat(np.arange(n), np.diff(row_start)).astype(np.int32)
+    # put each partner at a random separation of 0.9-1.1 x (R_i + R_j) from its row particle,
+    # half of them through the periodic boundary in x or y
+    for p in range(neighbours.size):
+        i, j = owner[p], neighbours[p]
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        pos[j] = pos[i] + direction * (radii[i] + radii[j]) * rng.uniform(0.9, 1.1)
+        pos[j, :2] %= BOX[:2]
+    return pos, radii, row_start, neighbours, owner
+
+
+def _kinematics(rng, pos, radii):
+    n = len(radii)
+    kin = np.zeros((n, 10))
+    kin[:, :3] = pos
+    kin[:, 3] = radii
+    kin[:, 4:7] = rng.normal(size=(n, 3)) * 0.05
+    kin[:, 7:10] = rng.normal(size=(n, 3)) * 2e3
+    return kin
+
+
+@pytest.mark.parametrize("chunks", [1, 3])
+def test_vectorised_pair_loop_matches_the_scalar_loop(chunks):
+    rng = np.random.default_rng(11)
+    n = 300
+    pos, radii, row_start, neighbours, owner = _random_list(rng, n, long_row=PAIR_BLOCK + 40)
+    kin = _kinematics(rng, pos, radii)
+    prm = law_parameters(Material())
+    p_total = neighbours.size
+    spring = rng.normal(size=(3, p_total)) * 1e-8  # large and small springs: sliding and sticking pairs
+    spring[:, rng.random(p_total) < 0.5] *= 1e-4
+    flags = np.where(rng.random(p_total) < 0.6, FLAG_TOUCH, 0).astype(np.uint8)
+    periodic = np.array([True, True, False])
+    dt = 2e-7
+    bounds, _ = split_rows(row_start, neighbours, chunks)
+    # the vectorised kernel (non-cohesive branch of pair_forces)
+    spring_v, flags_v = spring.copy(), flags.copy()
+    buf = np.zeros((chunks, n, 6))
+    scratch = np.zeros((chunks, SCRATCH_FIELDS, scratch_width(row_start)))
+    worst_v = np.zeros(chunks)
+    pair_forces(kin, row_start, neighbours, owner, spring_v, flags_v, np.zeros(p_total), bounds, buf, scratch, prm,
+                False, 0.0, dt, periodic, BOX, 0.05, worst_v)
+    # the scalar row loop over all rows at once
+    spring_s, flags_s = spring.copy(), flags.copy()
+    fb = np.zeros((n, 6))
+    worst_s = _pair_rows(0, n, kin, row_start, neighbours, spring_s, flags_s, np.zeros(p_total), fb, prm, False,
+                         0.0, dt, 1, 1, 0, BOX[0], BOX[1], BOX[2], 0.05)
+    in_contact = flags_s & FLAG_TOUCH
+    assert 0.1 < in_contact.mean() < 0.9  # both kinds of pair are exercised
+    total = buf.sum(axis=0)
+    scale = np.abs(fb).max(axis=0)
+    np.testing.assert_allclose(total / scale, fb / scale, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(flags_v, flags_s)
+    np.testing.assert_allclose(spring_v, spring_s, rtol=1e-12, atol=1e-12 * np.abs(spring_s).max())
+    assert worst_v.max() == pytest.approx(worst_s, rel=1e-12)
+    assert worst_s > 0.05  # the deep-overlap report is exercised
+
+
+def test_vectorised_pair_loop_conserves_momentum_pairwise():
+    """Force sum zero and angular momentum balance about the origin (non-periodic list)."""
+    rng = np.random.default_rng(5)
+    n = 120
+    pos, radii, row_start, neighbours, owner = _random_list(rng, n, long_row=10)
+    # no wrap: keep the partners where they were placed (unwrapped), as for an open box
+    kin = _kinematics(rng, pos, radii)
+    prm = law_parameters(Material())
+    p_total = neighbours.size
+    bounds, _ = split_rows(row_start, neighbours, 2)
+    buf = np.zeros((2, n, 6))
+    pair_forces(kin, row_start, neighbours, owner, np.zeros((3, p_total)), np.zeros(p_total, np.uint8),
+                np.zeros(p_total), bounds, buf, np.zeros((2, SCRATCH_FIELDS, scratch_width(row_start))), prm, False,
+                0.0, 2e-7, np.zeros(3, dtype=np.bool_), BOX, 0.5, np.zeros(2))
+    total = buf.sum(axis=0)
+    force, torque = total[:, :3], total[:, 3:]
+    f_scale = np.abs(force).max()
+    assert f_scale > 0
+    np.testing.assert_allclose(force.sum(axis=0) / f_scale, 0.0, atol=1e-12)
+    angular = np.cross(kin[:, :3], force).sum(axis=0) + torque.sum(axis=0)
+    np.testing.assert_allclose(angular / (f_scale * R), 0.0, atol=1e-9)
