@@ -352,17 +352,16 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
 
 
 @njit(cache=True, inline="always")
-def particle_force(i, kin, masses, buf, spans, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr,
-                   prm, cohesive_material, reach_extra, dt):
-    """Total force and torque on particle i: its chunk-buffer entries (cleared for the next
-    ``pair_forces``) + gravity + walls.
+def particle_force(i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags,
+                   wall_radius_jkr, prm, cohesive_material, reach_extra, dt):
+    """Contact force (N) and torque (N m) on particle i: its chunk-buffer entries (cleared
+    for the next ``pair_forces``) + the walls; gravity is not included.
 
     Returns (fx, fy, fz, tx, ty, tz, worst) with worst = largest wall overlap / R_i.
     """
-    m = masses[i]
-    fx = m * gravity[0]
-    fy = m * gravity[1]
-    fz = m * gravity[2]
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
     qx = 0.0
     qy = 0.0
     qz = 0.0

@@ -33,11 +33,13 @@ class SimulationUnstable(RuntimeError):
 
 
 @njit(cache=True, inline="always")
-def _drift_axis(i, d, velocities, omegas, a, b, dt, periodic, box_lo, box_len, reference, removal_lo,
-                removal_hi, kin):
+def _drift_axis(i, d, velocities, omegas, a, b, dt, periodic, lo, length, reference, removal_lo, removal_hi, kin):
     """Kick by velocity increment a and angular increment b, drift along axis d (the
     position is kept in ``kin`` only; ``advance`` copies it to ``positions`` on return).
 
+    ``periodic`` (1 if axis d is periodic), ``lo``, ``length`` (m): the box along d;
+    ``removal_lo``, ``removal_hi`` (m): the removal bounds along d (scalars, so that the
+    loops keep them in registers instead of reloading them per particle).
     Returns (squared displacement since the last rebuild along d, 1 if outside removal).
     """
     v = velocities[i, d] + a
@@ -47,41 +49,18 @@ def _drift_axis(i, d, velocities, omegas, a, b, dt, periodic, box_lo, box_len, r
     omegas[i, d] = w
     kin[i, 7 + d] = w + b
     x = kin[i, d] + dt * v
-    if periodic[d]:
-        if x >= box_lo[d] + box_len[d]:
-            x -= box_len[d]
-        elif x < box_lo[d]:
-            x += box_len[d]
-    kin[i, d] = x
     dx = x - reference[i, d]
-    if periodic[d]:
-        if dx > 0.5 * box_len[d]:
-            dx -= box_len[d]
-        elif dx < -0.5 * box_len[d]:
-            dx += box_len[d]
-    return dx * dx, 1 if (x < removal_lo[d] or x > removal_hi[d]) else 0
-
-
-@njit(cache=True, inline="always")
-def _kick_drift_next(i, velocities, omegas, fx, fy, fz, qx, qy, qz, im, ii, dt, periodic, box_lo,
-                     box_len, reference, limit2, removal_lo, removal_hi, kin):
-    """First half kick (force F, torque Q) and drift of particle i; returns 1 if the
-    neighbour list must be rebuilt.
-
-    ``kin`` receives the new position and the velocities predicted for the end of the step
-    (v_half + dt/2 F/m); the velocity-dependent (dissipative) forces use them, which makes
-    the scheme second order for them too.
-    """
-    half = 0.5 * dt
-    m0, out0 = _drift_axis(i, 0, velocities, omegas, half * fx * im, half * qx * ii, dt, periodic, box_lo,
-                           box_len, reference, removal_lo, removal_hi, kin)
-    m1, out1 = _drift_axis(i, 1, velocities, omegas, half * fy * im, half * qy * ii, dt, periodic, box_lo,
-                           box_len, reference, removal_lo, removal_hi, kin)
-    m2, out2 = _drift_axis(i, 2, velocities, omegas, half * fz * im, half * qz * ii, dt, periodic, box_lo,
-                           box_len, reference, removal_lo, removal_hi, kin)
-    if m0 + m1 + m2 > limit2 or out0 + out1 + out2 > 0:
-        return 1
-    return 0
+    if periodic:
+        if x >= lo + length:
+            x -= length
+        elif x < lo:
+            x += length
+        if dx > 0.5 * length:
+            dx -= length
+        elif dx < -0.5 * length:
+            dx += length
+    kin[i, d] = x
+    return dx * dx, 1 if (x < removal_lo or x > removal_hi) else 0
 
 
 @njit(cache=True, parallel=True)
@@ -93,12 +72,25 @@ def kick_drift(velocities, omegas, force, torque, inv_mass, inv_inertia, dt, per
     last rebuild or left the removal box [removal_lo, removal_hi].
     """
     limit2 = half_skin * half_skin
+    half = 0.5 * dt
+    px, py, pz = 1 if periodic[0] else 0, 1 if periodic[1] else 0, 1 if periodic[2] else 0
+    lox, loy, loz = box_lo[0], box_lo[1], box_lo[2]
+    lenx, leny, lenz = box_len[0], box_len[1], box_len[2]
+    rlx, rly, rlz = removal_lo[0], removal_lo[1], removal_lo[2]
+    rhx, rhy, rhz = removal_hi[0], removal_hi[1], removal_hi[2]
     for c in prange(part_bounds.shape[0] - 1):
         flag = 0
         for i in range(part_bounds[c], part_bounds[c + 1]):
-            flag |= _kick_drift_next(i, velocities, omegas, force[i, 0], force[i, 1], force[i, 2],
-                                     torque[i, 0], torque[i, 1], torque[i, 2], inv_mass[i], inv_inertia[i], dt,
-                                     periodic, box_lo, box_len, reference, limit2, removal_lo, removal_hi, kin)
+            im = inv_mass[i]
+            ii = inv_inertia[i]
+            m0, out0 = _drift_axis(i, 0, velocities, omegas, half * (force[i, 0] * im), half * (torque[i, 0] * ii), dt,
+                                   px, lox, lenx, reference, rlx, rhx, kin)
+            m1, out1 = _drift_axis(i, 1, velocities, omegas, half * (force[i, 1] * im), half * (torque[i, 1] * ii), dt,
+                                   py, loy, leny, reference, rly, rhy, kin)
+            m2, out2 = _drift_axis(i, 2, velocities, omegas, half * (force[i, 2] * im), half * (torque[i, 2] * ii), dt,
+                                   pz, loz, lenz, reference, rlz, rhz, kin)
+            if m0 + m1 + m2 > limit2 or out0 + out1 + out2 > 0:
+                flag = 1
         flags_out[c] = flag
 
 
@@ -121,7 +113,14 @@ def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia,
     ``with_energy``, else untouched) the kinetic energy (J) at the end of the step.
     """
     half = 0.5 * kick_dt
+    half_next = 0.5 * dt
     limit2 = half_skin * half_skin
+    gx, gy, gz = gravity[0], gravity[1], gravity[2]
+    px, py, pz = 1 if periodic[0] else 0, 1 if periodic[1] else 0, 1 if periodic[2] else 0
+    lox, loy, loz = box_lo[0], box_lo[1], box_lo[2]
+    lenx, leny, lenz = box_len[0], box_len[1], box_len[2]
+    rlx, rly, rlz = removal_lo[0], removal_lo[1], removal_lo[2]
+    rhx, rhy, rhz = removal_hi[0], removal_hi[1], removal_hi[2]
     for c in prange(part_bounds.shape[0] - 1):
         worst = 0.0
         bad = 0
@@ -133,22 +132,34 @@ def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia,
             # compiler would otherwise hoist out of the wall loop and evaluate for every particle)
             if cohesive:
                 fx, fy, fz, qx, qy, qz, w = particle_force(
-                    i, kin, masses, buf, spans, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
+                    i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
                     wall_spring, wall_flags, wall_radius_jkr, prm, True, reach_extra, dt)
             else:
                 fx, fy, fz, qx, qy, qz, w = particle_force(
-                    i, kin, masses, buf, spans, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
+                    i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
                     wall_spring, wall_flags, wall_radius_jkr, prm, False, 0.0, dt)
             if w > worst:
                 worst = w
+            # total force with gravity (N), as stored for ``kick_drift`` (the same arithmetic,
+            # so that a run continued from a state is bit-identical)
+            m = masses[i]
+            fx += m * gx
+            fy += m * gy
+            fz += m * gz
             im = inv_mass[i]
             ii = inv_inertia[i]
-            vx = velocities[i, 0] + half * fx * im
-            vy = velocities[i, 1] + half * fy * im
-            vz = velocities[i, 2] + half * fz * im
-            wx = omegas[i, 0] + half * qx * ii
-            wy = omegas[i, 1] + half * qy * ii
-            wz = omegas[i, 2] + half * qz * ii
+            ax = fx * im
+            ay = fy * im
+            az = fz * im
+            bx = qx * ii
+            by = qy * ii
+            bz = qz * ii
+            vx = velocities[i, 0] + half * ax
+            vy = velocities[i, 1] + half * ay
+            vz = velocities[i, 2] + half * az
+            wx = omegas[i, 0] + half * bx
+            wy = omegas[i, 1] + half * by
+            wz = omegas[i, 2] + half * bz
             if not math.isfinite(vx + vy + vz + wx + wy + wz):
                 bad = 1
             if with_energy:
@@ -160,8 +171,14 @@ def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia,
             omegas[i, 1] = wy
             omegas[i, 2] = wz
             if start_next:
-                flag |= _kick_drift_next(i, velocities, omegas, fx, fy, fz, qx, qy, qz, im, ii, dt,
-                                         periodic, box_lo, box_len, reference, limit2, removal_lo, removal_hi, kin)
+                m0, out0 = _drift_axis(i, 0, velocities, omegas, half_next * ax, half_next * bx, dt, px, lox, lenx,
+                                       reference, rlx, rhx, kin)
+                m1, out1 = _drift_axis(i, 1, velocities, omegas, half_next * ay, half_next * by, dt, py, loy, leny,
+                                       reference, rly, rhy, kin)
+                m2, out2 = _drift_axis(i, 2, velocities, omegas, half_next * az, half_next * bz, dt, pz, loz, lenz,
+                                       reference, rlz, rhz, kin)
+                if m0 + m1 + m2 > limit2 or out0 + out1 + out2 > 0:
+                    flag = 1
             else:
                 force[i, 0] = fx
                 force[i, 1] = fy
