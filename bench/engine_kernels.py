@@ -1,0 +1,117 @@
+"""Time the engine's two per-step kernels alone on the settled bed (profile of issue 2).
+
+    python bench/engine_kernels.py [--n 20000] [--threads T] [--cohesion] [--repeats 30] [--rounds 7]
+
+Builds the settled bed of ``engine_throughput.py`` (cached in ``bench/.cache``), runs a
+few steps, then times ``forces.pair_forces`` (all pair contacts into the per-thread
+buffers) and ``integrator.finish_step`` (per particle: buffer sums, walls, kicks, drift)
+called ``--repeats`` times in a compiled loop, ``--rounds`` times in turn. The state is
+restored before every round, so each round times the same work. Prints one JSON line:
+pair_ns_per_listed_pair, pair_ns_per_particle, particle_ns_per_particle (medians over the
+rounds, and the minima), listed_pairs_per_particle, threads, n. The two kernels together
+are a step of the real loop (``advance`` adds no per-step work of its own).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+from numba import njit
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from engine_throughput import DT, SURFACE_ENERGY  # noqa: E402
+from settled_bed import settled_bed  # noqa: E402
+
+from powderbed import Material  # noqa: E402
+from powderbed.engine import PlaneWall, Simulation  # noqa: E402
+from powderbed.engine.forces import pair_forces  # noqa: E402
+from powderbed.engine.integrator import finish_step  # noqa: E402
+
+
+@njit
+def _repeat_pairs(k, args):
+    for _ in range(k):
+        pair_forces(*args)
+
+
+@njit
+def _repeat_finish(k, args):
+    for _ in range(k):
+        finish_step(*args)
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=20000, help="number of particles (default 20000)")
+    ap.add_argument("--threads", type=int, default=1, help="threads (default 1)")
+    ap.add_argument("--cohesion", action="store_true", help="JKR + van der Waals (gamma = 0.1 mJ/m^2)")
+    ap.add_argument("--repeats", type=int, default=30, help="kernel calls per timed round (default 30)")
+    ap.add_argument("--rounds", type=int, default=7, help="timed rounds (default 7)")
+    ap.add_argument("--seed", type=int, default=1, help="PSD sample seed of the bed")
+    args = ap.parse_args(argv)
+    for name in ("n", "threads", "repeats", "rounds"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name} must be >= 1")
+    positions, radii, lo, hi = settled_bed(args.n, args.seed, args.threads)
+    sim = Simulation(Material(surface_energy=SURFACE_ENERGY if args.cohesion else 0.0), box_lo=lo, box_hi=hi,
+                     periodic=(True, True, False), dt=DT, threads=args.threads)
+    sim.add_wall(PlaneWall(z=0.0))
+    sim.add_particles(positions, radii)
+    sim.step(20)
+    numba.set_num_threads(args.threads)
+    lst, p = sim._list, sim._p  # the kernels' own arrays (a profile, not an API use)
+    n, listed = len(p), int(lst["neighbours"].size)
+    n_chunks = lst["part_bounds"].shape[0] - 1
+    pair_args = (p.kinematics, lst["row_start"], lst["neighbours"], lst["owner"], lst["spring"], lst["flags"],
+                 lst["radius_jkr"], lst["bounds"], lst["buf"], lst["scratch"], sim._prm, sim._cohesive, lst["reach"],
+                 DT, sim._box.periodic, sim._box.lengths, sim.max_overlap_fraction, np.zeros(lst["bounds"].size - 1))
+    finish_args = (p.velocities, p.omegas, p.kinematics, p.masses, p.inertia, p.inv_mass, p.inv_inertia, p.force,
+                   p.torque, lst["buf"], lst["spans"], sim._gravity, sim._wall_kind, sim._wall_geometry,
+                   sim._wall_velocity, sim._wall_cohesive(), p.wall_spring, p.wall_flags, p.wall_radius_jkr, sim._prm,
+                   sim._cohesive, lst["reach"], DT, DT, True, False, sim._box.periodic, sim._box.lo, sim._box.lengths,
+                   p.reference, 0.5 * sim._skin, sim._removal_lo, sim._removal_hi, lst["part_bounds"],
+                   np.zeros(n_chunks), np.zeros(n_chunks, np.int64), np.zeros(n_chunks, np.int64), np.zeros(n_chunks))
+    state = [a for a in (p.kinematics, p.velocities, p.omegas, p.wall_spring, p.wall_flags, p.wall_radius_jkr,
+                         lst["spring"], lst["flags"], lst["radius_jkr"], lst["buf"])]
+    saved = [a.copy() for a in state]
+
+    def restore():
+        for a, s in zip(state, saved):
+            a[...] = s
+
+    _repeat_pairs(1, pair_args)
+    _repeat_finish(1, finish_args)
+    pair_s, finish_s = [], []
+    for _ in range(args.rounds):
+        restore()
+        start = time.perf_counter()
+        _repeat_pairs(args.repeats, pair_args)
+        pair_s.append((time.perf_counter() - start) / args.repeats)
+        start = time.perf_counter()
+        _repeat_finish(args.repeats, finish_args)
+        finish_s.append((time.perf_counter() - start) / args.repeats)
+    restore()
+    pair, finish = statistics.median(pair_s), statistics.median(finish_s)
+    result = {"n": n, "threads": args.threads, "cohesive": bool(args.cohesion),
+              "listed_pairs_per_particle": round(listed / n, 3),
+              "pair_ns_per_listed_pair": round(pair / listed * 1e9, 2),
+              "pair_ns_per_particle": round(pair / n * 1e9, 2),
+              "particle_ns_per_particle": round(finish / n * 1e9, 2),
+              "min_pair_ns_per_listed_pair": round(min(pair_s) / listed * 1e9, 2),
+              "min_particle_ns_per_particle": round(min(finish_s) / n * 1e9, 2),
+              "kernels_particle_steps_per_s": round(n / (pair + finish)),
+              "rounds": args.rounds, "repeats": args.repeats, "threading_layer": numba.threading_layer()}
+    print(json.dumps(result), flush=True)
+    return result
+
+
+if __name__ == "__main__":
+    main()
