@@ -193,6 +193,32 @@ def test_analyze_command_writes_results_and_rejects_bad_windows(layer, tmp_path)
     assert bad.exit_code == 2 and "--grid-um" in bad.output
 
 
+def test_analyze_command_takes_window_and_strips_from_the_recorded_spreading_run(layer, tmp_path):
+    """Without --window-x-mm the output of a spreading run is analysed as a study does it:
+    window (0, 0.7 L) and strips of L / 10 for the run's slice length L (here 1.4 mm)."""
+    from powderbed.config import preset
+    from powderbed.scenarios.spreading import run_metadata
+
+    scenario = preset("quick").with_updates({"geometry.length_mm": 1.4, "geometry.width_mm": 0.3})
+    recorded = ParticleFrame(layer.positions, layer.radii, layer.box, metadata=run_metadata(scenario))
+    path = tmp_path / "final.h5"
+    write_frame(recorded, path)
+    runner = CliRunner()
+    out = tmp_path / "a"
+    result = runner.invoke(main, ["analyze", str(path), "-o", str(out), "--grid-um", "2", "--no-figures"])
+    assert result.exit_code == 0, result.output
+    assert "window x = 0-0.98 mm (from the spreading run recorded in the file" in result.output
+    doc = json.loads((out / "metrics.json").read_text())
+    assert tuple(doc["options"]["window_x_mm"]) == (0.0, 0.98)
+    assert doc["options"]["strip_length_mm"] == pytest.approx(0.14)
+    # a file without a recorded run gets SPEC's 0-7 mm window, which this 1.4 mm box cannot hold
+    path = tmp_path / "plain.h5"
+    write_frame(layer, path)
+    plain = runner.invoke(main, ["analyze", str(path), "-o", str(tmp_path / "b"), "--no-figures"])
+    assert plain.exit_code == 2 and "window x = 0-7 mm (from SPEC defaults" in plain.output
+    assert "is not inside the box" in plain.output
+
+
 def _write_dump_um(frame, path):
     """A LAMMPS dump in micrometres whose header declares no periodicity (as some codes write it)."""
     lo, hi = frame.box.lo * 1e6, frame.box.hi * 1e6

@@ -27,9 +27,11 @@ def _options_error(exc: ValidationError) -> str:
 @click.option("--box", nargs=6, type=float, default=None, metavar="X0 Y0 Z0 X1 Y1 Z1",
               help="Box corners in the unit given by --units (metres without it), periodic in y; "
                    "replaces the file's box.")
-@click.option("--window-x-mm", nargs=2, type=float, default=(0.0, 7.0), show_default=True,
-              help="Analysis window along x (mm).")
-@click.option("--strip-length-mm", type=float, default=1.0, show_default=True, help="Strip length along x (mm).")
+@click.option("--window-x-mm", nargs=2, type=float, default=None,
+              help="Analysis window along x (mm) [default: (0, 0.7 L) of the spreading run the file records "
+                   "(slice length L), else 0 7].")
+@click.option("--strip-length-mm", type=float, default=None,
+              help="Strip length along x (mm) [default: L / 10 of the recorded spreading run, else 1].")
 @click.option("--grid-um", type=float, default=1.0, show_default=True, help="Height-map grid spacing (um).")
 @click.option("--h-ref", type=click.Choice(["gap", "mean", "max"]), default="gap", show_default=True,
               help="Top of the packing boxes: the tool gap, or each region's mean or maximum surface height.")
@@ -46,11 +48,16 @@ def analyze(input_path, out_dir, file_format, units, box, window_x_mm, strip_len
 
     \b
     Example:
-      powderbed analyze runs/quick/final.h5 -o runs/quick/analysis --window-x-mm 0 3
+      powderbed analyze runs/quick/final.h5 -o runs/quick/analysis
+      powderbed analyze layer.dump -o out --units um --box 0 0 0 10000 1000 2000 --window-x-mm 0.5 6.5
+
+    For the output of `powderbed simulate` the window and strips default to what a study
+    uses for that run: (0, 0.7 L) and L / 10 for its slice length L.
     """
     from powderbed.analysis.layer import AnalysisOptions, analyze_layer, write_layer_analysis
     from powderbed.io import Box, read_frame
     from powderbed.io.units import length_scale
+    from powderbed.study.config import recorded_analysis_defaults
 
     try:
         box_si = None
@@ -64,6 +71,14 @@ def analyze(input_path, out_dir, file_format, units, box, window_x_mm, strip_len
     if gap_um is None:
         recorded = frame.metadata.get("gap_um")
         gap_um = float(recorded) if isinstance(recorded, (int, float)) and recorded > 0 else 100.0
+    # window and strips as a study analyses the run (scaled to its slice length), else SPEC's
+    scenario_defaults = recorded_analysis_defaults(frame.metadata)
+    source = "the spreading run recorded in the file" if scenario_defaults else "SPEC defaults"
+    if window_x_mm is None:
+        window_x_mm = scenario_defaults.get("window_x_mm", (0.0, 7.0))
+        click.echo(f"window x = {window_x_mm[0]:g}-{window_x_mm[1]:g} mm (from {source}; --window-x-mm to change)")
+    if strip_length_mm is None:
+        strip_length_mm = scenario_defaults.get("strip_length_mm", 1.0)
     try:
         opts = AnalysisOptions(window_x_mm=window_x_mm, strip_length_mm=strip_length_mm, grid_um=grid_um,
                                h_ref=h_ref, gap_um=gap_um, margin_um=margin_um, substrate_z_um=substrate_z_um,

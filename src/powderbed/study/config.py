@@ -299,6 +299,22 @@ def scenario_analysis_defaults(scenario: ScenarioConfig) -> dict[str, Any]:
             "strip_length_mm": round(STRIP_FRACTION * length, 9)}
 
 
+def recorded_analysis_defaults(metadata: dict) -> dict[str, Any]:
+    """``scenario_analysis_defaults`` of the spreading scenario recorded in an output's
+    metadata (``run_metadata``: "scenario" and "config"), {} if the file records none or
+    its config does not validate."""
+    from powderbed.config import ScenarioConfig
+
+    config = metadata.get("config")
+    if metadata.get("scenario") != "spreading" or not isinstance(config, dict):
+        return {}
+    try:
+        scenario = ScenarioConfig.model_validate(config)
+    except ValidationError:
+        return {}
+    return scenario_analysis_defaults(scenario)
+
+
 def _layer_name(gamma_mJ_m2: float, seed: int) -> str:
     return f"g{gamma_mJ_m2:.6g}_s{seed}"
 
