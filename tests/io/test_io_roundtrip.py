@@ -14,6 +14,7 @@ CASES = {
     "layer.csv": dict(ids=True, v=True, w=True, box=False, time=False),
     "layer.txt": dict(ids=True, v=True, w=True, box=False, time=False),
     "layer.yade": dict(ids=False, v=False, w=False, box=False, time=False),
+    "layer.vtu": dict(ids=True, v=True, w=True, box=False, time=False),
 }
 
 
@@ -49,7 +50,7 @@ def test_every_readable_format_has_a_round_trip_case(layer, tmp_path):
 
 def test_written_files_are_recognised_by_content_or_extension(layer, tmp_path):
     expected = {"layer.h5": "hdf5", "layer.dump": "lammps", "layer.xyz": "xyz", "layer.data": "mercurydpm",
-                "layer.csv": "table", "layer.yade": "yade"}
+                "layer.csv": "table", "layer.yade": "yade", "layer.vtu": "vtk"}
     for name, fmt in expected.items():
         path = write_frame(layer, tmp_path / name)
         assert detect_format(path) == fmt

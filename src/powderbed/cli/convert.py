@@ -23,7 +23,7 @@ def _periodic_flags(text: str) -> list[bool]:
 @click.argument("input_path", metavar="IN", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.argument("output_path", metavar="OUT", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--from", "source_format", default=None,
-              help="Input format: hdf5, lammps, mercurydpm, yade, xyz, table (default: detected).")
+              help="Input format: hdf5, lammps, mercurydpm, yade, xyz, table, vtk (default: detected).")
 @click.option("--to", "target_format", default=None,
               help="Output format: hdf5, lammps, mercurydpm, yade, xyz, table, vtk (default: from OUT's extension).")
 @click.option("--units", default=None,

@@ -1,4 +1,4 @@
-"""VTK files for ParaView, written with pyevtk (XML VTK, binary appended data).
+"""VTK files for ParaView: written with pyevtk (XML VTK, binary appended data), read with meshio.
 
 - particles: unstructured grid of vertices (``.vtu``) with point data ``radius``, ``diameter``
   (m), ``id``, ``velocity`` (m/s), ``angular_velocity`` (rad/s); times live in the ``.pvd``
@@ -9,6 +9,13 @@
 - the free-surface height map z_s(x, y) as image data (``.vti``), point data ``height`` (m).
 - the Q_k Delaunay-triangle field as an unstructured grid of triangles (``.vtu``) with cell data,
   from shared vertices (``write_triangle_field``) or per-triangle vertices (``write_triangles``).
+
+Reading (``read``, ``iter_frames``): spheres from any VTK file meshio reads (XML ``.vtu`` in
+any encoding ParaView or pyevtk writes, legacy ``.vtk`` as LIGGGHTS' ``dump custom/vtk`` writes
+it): the points are the centres, a point-data array gives the radius or the diameter, and id,
+velocity and angular velocity are taken when present (names in ``POINT_DATA_NAMES``). A ``.pvd``
+collection reads as a series of frames with the collection's times. VTK stores no box: pass one
+(``box=``, CLI ``--box``), else the frame gets the bounding box of the spheres.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import math
 import os
 import re
 import xml.etree.ElementTree as ElementTree
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -24,15 +32,160 @@ from pyevtk.hl import imageToVTK, pointsToVTK, unstructuredGridToVTK
 from pyevtk.vtk import VtkGroup, VtkTriangle
 
 from powderbed.io._atomic import atomic_path
-from powderbed.io.frame import ParticleFrame
+from powderbed.io._text import assemble_frame, select_frame
+from powderbed.io.errors import FormatError
+from powderbed.io.frame import Box, ParticleFrame
+from powderbed.io.units import length_scale
 
 NAME = "vtk"
-EXTENSIONS = (".vtu",)
+EXTENSIONS = (".vtu", ".vtk", ".pvd")
+
+#: point-data names recognised when reading (first match wins), per quantity
+POINT_DATA_NAMES = {
+    "radius": ("radius", "Radius", "RADIUS", "r", "rad"),
+    "diameter": ("diameter", "Diameter", "DIAMETER", "d", "dia"),
+    "id": ("id", "ID", "Id", "ids"),
+    "velocity": ("velocity", "Velocity", "v", "vel", "V"),
+    "angular_velocity": ("angular_velocity", "AngularVelocity", "omega", "Omega", "angvel", "w"),
+}
 
 
 def sniff(head: bytes) -> bool:
-    """VTK files are written, never read, by powderbed: never claim a file for reading."""
-    return False
+    """An XML VTK file (``<VTKFile``: .vtu, .pvd, ...) or a legacy one (``# vtk DataFile``)."""
+    return head.lstrip().startswith(b"# vtk DataFile") or b"<VTKFile" in head[:1024]
+
+
+def _point_array(path: Path, data: dict, quantity: str, components: int) -> np.ndarray | None:
+    for name in POINT_DATA_NAMES[quantity]:
+        if name in data:
+            values = np.asarray(data[name])
+            values = values.reshape(len(values), -1)
+            if values.shape[1] != components:
+                raise FormatError(path, f"point data {name!r} has {values.shape[1]} components, expected "
+                                        f"{components} for the {quantity.replace('_', ' ')}")
+            return values[:, 0] if components == 1 else values
+    return None
+
+
+def _legacy_polydata(path: Path) -> tuple[np.ndarray, dict]:
+    """Points and point data of a legacy POLYDATA file, with VTK (meshio reads no legacy POLYDATA)."""
+    try:
+        import vtk
+        from vtk.util.numpy_support import vtk_to_numpy
+    except ImportError:
+        raise FormatError(path, "legacy VTK POLYDATA (as LIGGGHTS' dump custom/vtk writes) is read with the vtk "
+                                "package: pip install vtk (or powderbed[vtk])") from None
+    reader = vtk.vtkPolyDataReader()
+    reader.SetFileName(str(path))
+    reader.ReadAllScalarsOn()
+    reader.ReadAllVectorsOn()
+    reader.ReadAllFieldsOn()
+    reader.Update()
+    output = reader.GetOutput()
+    if output.GetPoints() is None:
+        raise FormatError(path, "cannot read it as VTK (legacy POLYDATA without points)")
+    point_data = output.GetPointData()
+    data = {point_data.GetArrayName(k): vtk_to_numpy(point_data.GetArray(k))
+            for k in range(point_data.GetNumberOfArrays()) if point_data.GetArray(k) is not None}
+    return vtk_to_numpy(output.GetPoints().GetData()), data
+
+
+def _points_and_data(path: Path) -> tuple[np.ndarray, dict]:
+    """(N, 3) points and point-data arrays of an XML UnstructuredGrid or a legacy VTK file."""
+    import meshio.vtk
+    import meshio.vtu  # imported here: only reading needs meshio
+
+    with open(path, "rb") as f:
+        head = f.read(1024)
+    if b"<VTKFile" in head:
+        kind = re.search(rb'type="(\w+)"', head)
+        if kind is None or kind.group(1) != b"UnstructuredGrid":
+            found = kind.group(1).decode() if kind else "unknown"
+            raise FormatError(path, f"XML VTK of type {found!r}: only UnstructuredGrid (.vtu) files are read "
+                                    f"(in ParaView: Save Data as .vtu, or legacy .vtk)")
+        reader = meshio.vtu.read
+    elif re.search(rb"DATASET\s+POLYDATA", head):
+        return _legacy_polydata(path)
+    else:
+        reader = meshio.vtk.read
+    try:
+        mesh = reader(str(path))
+    except Exception as exc:  # meshio raises ReadError, KeyError, ValueError ... for a bad file
+        raise FormatError(path, f"cannot read it as VTK ({type(exc).__name__}: {exc})") from None
+    return mesh.points, mesh.point_data
+
+
+def _read_one(path: Path, units, box: Box | None, time: float, metadata: dict) -> ParticleFrame:
+    points, data = _points_and_data(path)
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise FormatError(path, f"points have shape {points.shape}, expected (N, 3) sphere centres")
+    columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2]}
+    radius = _point_array(path, data, "radius", 1)
+    diameter = _point_array(path, data, "diameter", 1) if radius is None else None
+    if radius is None and diameter is None:
+        raise FormatError(path, "no point data with the radius or diameter (names tried: "
+                                f"{', '.join(POINT_DATA_NAMES['radius'] + POINT_DATA_NAMES['diameter'])}; "
+                                f"the file has: {', '.join(data) or 'none'})")
+    size, size_name = (radius, "radius") if radius is not None else (diameter, "diameter")
+    size = np.asarray(size, dtype=np.float64)
+    bad = np.flatnonzero(~(size > 0))
+    if bad.size:
+        raise FormatError(path, f"{size_name} of point {int(bad[0])} is {float(size[bad[0]])!r}; it must be > 0")
+    columns[size_name] = size
+    for quantity, names in (("velocity", ("vx", "vy", "vz")), ("angular_velocity", ("omegax", "omegay", "omegaz"))):
+        vector = _point_array(path, data, quantity, 3)
+        if vector is not None:
+            columns.update({name: np.asarray(vector[:, k], dtype=np.float64) for k, name in enumerate(names)})
+    ids = _point_array(path, data, "id", 1)
+    if ids is not None:
+        if not np.issubdtype(ids.dtype, np.integer):
+            whole = np.isfinite(ids) & (ids == np.round(ids))
+            if not whole.all():
+                k = int(np.flatnonzero(~whole)[0])
+                raise FormatError(path, f"id of point {k} is {ids[k]!r}, not a whole number")
+        ids = ids.astype(np.int64)
+        order = np.argsort(ids, kind="stable")
+        repeated = np.flatnonzero(ids[order][1:] == ids[order][:-1])
+        if repeated.size:
+            raise FormatError(path, f"id {ids[order][repeated[0]]} appears twice (points "
+                                    f"{int(order[repeated[0]])} and {int(order[repeated[0] + 1])})")
+        columns["id"] = ids
+    return assemble_frame(path, columns, np.arange(1, len(points) + 1), length_scale(units), box, None, time,
+                          metadata)
+
+
+def _is_collection(path: Path) -> bool:
+    with open(path, "rb") as f:
+        return b'type="Collection"' in f.read(1024)
+
+
+def _frames(path: Path, units, box: Box | None) -> Iterator[ParticleFrame]:
+    source = {"format": NAME, "path": str(path), "units": units or "m"}
+    if not _is_collection(path):
+        yield _read_one(path, units, box, math.nan, {"source": {**source, "frame": 0}})
+        return
+    try:
+        entries = read_pvd(path)
+    except ElementTree.ParseError as exc:
+        raise FormatError(path, f"not a valid ParaView collection: {exc}") from None
+    for index, (time, file) in enumerate(entries):
+        member = path.parent / file
+        if not member.exists():
+            raise FormatError(path, f"dataset {index} ({file}) does not exist")
+        yield _read_one(member, units, box, time, {"source": {**source, "frame": index, "file": str(member)}})
+
+
+def iter_frames(path: str | os.PathLike, units=None, box: Box | None = None) -> Iterator[ParticleFrame]:
+    """Yield the frame of a VTK file, or every frame of a ``.pvd`` collection, in SI units."""
+    yield from _frames(Path(path), units, box)
+
+
+def read(path: str | os.PathLike, units=None, box: Box | None = None, timestep: int | None = None) -> ParticleFrame:
+    """Read a VTK file's spheres, or frame number ``timestep`` (0-based; None: the last) of a
+    ``.pvd`` collection, in SI units."""
+    return select_frame(path, _frames(Path(path), units, box), timestep,
+                        key=lambda index, frame: index, key_name="frame index")
 
 
 def _columns(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
