@@ -2,8 +2,11 @@
 
 The pair kernel walks the half Verlet list in chunks of rows (one per thread, balanced
 by pair count); each chunk writes only its own force/torque buffer, so there are no
-data races and no atomics. ``particle_force`` then sums a particle's buffer entries and
-adds gravity and the wall contacts (called by the integrator's per-particle loop).
+data races and no atomics. Without cohesion it runs the contact law over blocks of pairs
+in a loop that LLVM vectorises (SIMD over pairs), then adds the results to the rows and
+their partners; with cohesion it goes row by row (scalar). ``particle_force`` sums a
+particle's buffer entries and adds the wall contacts (called by the integrator's
+per-particle loop, which adds gravity).
 """
 
 from __future__ import annotations
