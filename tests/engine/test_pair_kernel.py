@@ -111,3 +111,47 @@ def test_vectorised_pair_loop_conserves_momentum_pairwise():
     np.testing.assert_allclose(force.sum(axis=0) / f_scale, 0.0, atol=1e-12)
     angular = np.cross(kin[:, :3], force).sum(axis=0) + torque.sum(axis=0)
     np.testing.assert_allclose(angular / (f_scale * R), 0.0, atol=1e-9)
+
+
+VECTORISATION_CHECK = """
+import numpy as np
+import llvmlite.binding as llvm
+from powderbed import Material
+from powderbed.engine.forces import SCRATCH_FIELDS, pair_forces, scratch_width
+from powderbed.engine.laws import law_parameters
+from powderbed.engine.neighbours import split_rows
+
+row_start = np.array([0, 2, 3, 3], dtype=np.int64)
+neighbours = np.array([1, 2, 2], dtype=np.int32)
+owner = np.array([0, 0, 1], dtype=np.int32)
+kin = np.zeros((3, 10))
+kin[:, 0] = [0.0, 29e-6, 58e-6]
+kin[:, 3] = 15e-6
+bounds, _ = split_rows(row_start, neighbours, 1)
+pair_forces(kin, row_start, neighbours, owner, np.zeros((3, 3)), np.zeros(3, np.uint8), np.zeros(3), bounds,
+            np.zeros((1, 3, 6)), np.zeros((1, SCRATCH_FIELDS, scratch_width(row_start))),
+            law_parameters(Material()), False, 0.0, 1e-7, np.zeros(3, dtype=np.bool_), np.ones(3), 0.05, np.zeros(1))
+asm = "".join(lib.library.get_asm_str() for lib in pair_forces.overloads.values())
+print("VECTOR" if "vsqrtpd" in asm and "gather" in asm else "SCALAR")
+"""
+
+
+@pytest.mark.slow
+def test_the_non_cohesive_pair_loop_is_vectorised(tmp_path):
+    """A change that breaks the conditions in docs/engine.md ("Keeping the pair loop vectorised")
+    leaves the results right but the loop scalar (about 1.2x slower): compile uncached and look
+    for packed square roots and gathers in the machine code (x86 with AVX2 only)."""
+    import os
+    import subprocess
+    import sys
+
+    import llvmlite.binding as llvm
+
+    features = llvm.get_host_cpu_features()
+    if not features.get("avx2", False):
+        pytest.skip("no AVX2 on this CPU")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}  # inspection needs an uncached compile
+    done = subprocess.run([sys.executable, "-c", VECTORISATION_CHECK], env=env, capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().endswith("VECTOR"), done.stdout[-2000:]
