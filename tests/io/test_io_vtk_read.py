@@ -112,3 +112,14 @@ def test_unusable_vtk_files_give_clear_errors(layer, tmp_path):
     broken.write_bytes(written.read_bytes()[:400])
     with pytest.raises(FormatError, match="cannot read it as VTK"):
         read_frame(broken)
+
+
+def test_non_finite_positions_are_reported_by_point(tmp_path):
+    import meshio
+
+    points = np.array([[0.0, 0.0, 0.0], [1e-5, np.nan, 0.0]])
+    path = tmp_path / "nan.vtu"
+    meshio.write(path, meshio.Mesh(points, [("vertex", np.array([[0], [1]]))],
+                                   point_data={"radius": np.array([1e-5, 1e-5])}))
+    with pytest.raises(FormatError, match=r"point 1 is at \[1e-05, nan, 0.0\]: positions must be finite"):
+        read_frame(path)

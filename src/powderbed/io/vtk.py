@@ -120,6 +120,9 @@ def _read_one(path: Path, units, box: Box | None, time: float, metadata: dict) -
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
         raise FormatError(path, f"points have shape {points.shape}, expected (N, 3) sphere centres")
+    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
+    if bad.size:
+        raise FormatError(path, f"point {int(bad[0])} is at {points[bad[0]].tolist()}: positions must be finite")
     columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2]}
     radius = _point_array(path, data, "radius", 1)
     diameter = _point_array(path, data, "diameter", 1) if radius is None else None
