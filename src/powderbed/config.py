@@ -6,19 +6,27 @@ the reference setup of SPEC.md 3; :func:`preset` returns the named presets
 (``reference``, ``quick``).  A config is immutable: :meth:`ScenarioConfig.with_updates`
 returns a validated copy.  Every problem in a config raises :class:`ConfigError`
 with one readable message that names the key and what is allowed.
+
+Types are strict: ``seed = true``, ``vtk = "yes"`` or ``substrate_cohesion = 1`` are refused
+(an integer is accepted where a float is expected), and so are NaN and infinities.  A config
+file names what it starts from: either it is complete (as ``powderbed config show`` writes
+it) or it sets ``base = "quick"`` / ``base = "reference"`` and the keys it changes; a file
+that sets nothing at all is refused rather than silently starting the reference run
+(about 19 000 particles, hours).
 """
 
 from __future__ import annotations
 
-import difflib
 import math
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
-from powderbed.materials import Material
+from powderbed.errors import format_validation_error
+
+from powderbed.materials import Material, bond_number
 from powderbed.psd import PSD, LogNormalPSD, TablePSD
 
 
@@ -27,7 +35,15 @@ class ConfigError(ValueError):
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, strict=True, allow_inf_nan=False)
+
+
+def _list_to_tuple(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list) else value
+
+
+#: an interval [start, end] (TOML writes it as an array)
+Interval = Annotated[tuple[float, float], BeforeValidator(_list_to_tuple)]
 
 
 class MaterialConfig(_Section):
@@ -48,6 +64,15 @@ class MaterialConfig(_Section):
     vdw_max_distance_um: float = Field(
         1.0, ge=0, le=100, description="van der Waals maximum interaction distance D_max (um)")
     gravity_m_s2: float = Field(9.81, ge=0, le=1e4, description="gravitational acceleration along -z (m/s^2)")
+
+    @model_validator(mode="after")
+    def _vdw_range(self) -> "MaterialConfig":
+        if self.vdw_max_distance_um * 1e-6 < self.vdw_min_distance_angstrom * 1e-10:
+            raise _KeyError("material.vdw_max_distance_um",
+                            f"{self.vdw_max_distance_um} um is below the cut-off material.vdw_min_distance_angstrom "
+                            f"= {self.vdw_min_distance_angstrom} Angstrom: allowed >= "
+                            f"{self.vdw_min_distance_angstrom * 1e-4:g} um")
+        return self
 
     def to_material(self) -> Material:
         """The engine's SI :class:`Material`."""
@@ -174,7 +199,7 @@ class PowderConfig(_Section):
 
     solid_volume_mm3: float = Field(
         0.75, gt=0, le=1e4, description="total solid volume of the powder (mm^3); 0.75 gives ~19 000 particles")
-    region_x_mm: tuple[float, float] = Field(
+    region_x_mm: Interval = Field(
         (0.5, 2.5), description="initial powder region along x, [start, end] (mm); full width in y")
     region_height_mm: float | None = Field(
         None, gt=0, description="height h of the initial region (mm); unset: chosen from insertion_packing_fraction")
@@ -219,8 +244,10 @@ class NumericsConfig(_Section):
     rayleigh_fraction: float = Field(
         0.2, gt=0, le=1.0, description="default time step as a fraction of the smallest particle's Rayleigh time (-)")
     skin_um: float | None = Field(
-        None, gt=0, le=100, description="Verlet-list skin (um); unset: 0.1 x the mean particle diameter")
-    threads: int | None = Field(None, ge=1, le=1024, description="numba threads; unset: all cores")
+        None, gt=0, le=100, description="Verlet-list skin (um); unset: 0.06 x the mean particle diameter")
+    threads: int | None = Field(
+        None, ge=1, le=1024,
+        description="numba threads; unset: one per 2000 particles, at most the cores (NUMBA_NUM_THREADS)")
     max_overlap_fraction: float = Field(
         0.05, gt=0, lt=1.0,
         description="stop as unstable when an overlap exceeds this fraction of the smaller radius (-)")
@@ -316,6 +343,22 @@ class ScenarioConfig(_Section):
             return self.geometry.domain_height_mm * 1e-3
         return self.region_height_m() + 0.5e-3
 
+    def bond_number(self, surface_energy_mJ_m2: float | None = None, reference_diameter_m: float | None = None) -> float:
+        """Bo = 36 gamma / (rho_p d_ref^2 g) (-) with this config's density and gravity (inf without gravity).
+
+        ``surface_energy_mJ_m2`` defaults to the config's gamma, ``reference_diameter_m`` to
+        the PSD's d_ref (powder.psd.bond_reference).
+        """
+        gamma = self.material.surface_energy_mJ_m2 if surface_energy_mJ_m2 is None else surface_energy_mJ_m2
+        d_ref = self.powder.psd.bond_reference_diameter() if reference_diameter_m is None else reference_diameter_m
+        g = self.material.gravity_m_s2
+        return bond_number(gamma * 1e-3, d_ref, self.material.density_kg_m3, g) if g > 0 else math.inf
+
+    def surface_energy_for_bond_number(self, bond: float, reference_diameter_m: float | None = None) -> float:
+        """The gamma (mJ/m^2) that gives Bond number ``bond``: the inverse of :meth:`bond_number`."""
+        d_ref = self.powder.psd.bond_reference_diameter() if reference_diameter_m is None else reference_diameter_m
+        return bond / self.bond_number(1.0, d_ref) if bond else 0.0
+
     def default_time_step(self) -> float:
         """rayleigh_fraction x Rayleigh time of the smallest particle the PSD allows (s)."""
         r_min = 0.5 * self.powder.psd.smallest_diameter()
@@ -398,48 +441,6 @@ def _emit_section(model: BaseModel, path: list[str], lines: list[str]) -> None:
         _emit_section(sub, path + [name], lines)
 
 
-def _format_validation_error(exc: ValidationError, source: str) -> str:
-    problems = []
-    for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"])
-        if err["type"] == "extra_forbidden":
-            section_model = _section_model(err["loc"][:-1])
-            allowed = [k for k in section_model.model_fields] if section_model else []
-            hint = difflib.get_close_matches(str(err["loc"][-1]), allowed, n=1)
-            problems.append(f"unknown key '{loc}'" + (f" (did you mean '{hint[0]}'?)" if hint else "")
-                            + (f"; allowed keys here: {', '.join(allowed)}" if allowed else ""))
-            continue
-        message = err["msg"].removeprefix("Value error, ")
-        if message.startswith(tuple(f"{k}:" for k in _ALL_DOTTED_KEYS)):
-            problems.append(message)  # a cross-field check that already names its key
-            continue
-        description = _field_description(err["loc"])
-        got = f" (got {err['input']!r})" if "input" in err and not isinstance(err["input"], dict) else ""
-        where = f"'{loc}'" if loc else "config"
-        meaning = f"; {loc.split('.')[-1]} is the {description}" if description else ""
-        problems.append(f"{where}: {message}{got}{meaning}")
-    header = f"invalid config ({source}):" if len(problems) > 1 else f"invalid config ({source}): "
-    return header + ("\n  " + "\n  ".join(problems) if len(problems) > 1 else problems[0])
-
-
-def _section_model(loc: tuple) -> type[BaseModel] | None:
-    model: type[BaseModel] = ScenarioConfig
-    for part in loc:
-        field = model.model_fields.get(str(part))
-        if field is None or not (isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel)):
-            return None
-        model = field.annotation
-    return model
-
-
-def _field_description(loc: tuple) -> str:
-    section = _section_model(loc[:-1]) if loc else None
-    if section is None:
-        return ""
-    field = section.model_fields.get(str(loc[-1]))
-    return field.description if field is not None and field.description else ""
-
-
 def _dotted_keys(model: type[BaseModel], prefix: str = "") -> list[str]:
     keys = []
     for name, field in model.model_fields.items():
@@ -458,7 +459,10 @@ def config_from_dict(data: dict, source: str = "config") -> ScenarioConfig:
     try:
         return ScenarioConfig.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_validation_error(exc, source)) from None
+        raise ConfigError(format_validation_error(exc, f"config ({source})", ScenarioConfig,
+                                                  cross_field_keys=tuple(_ALL_DOTTED_KEYS))) from None
+    except (TypeError, ValueError, ArithmeticError) as exc:  # a check that met values it cannot compare
+        raise ConfigError(f"invalid config ({source}): {exc}") from None
 
 
 # ---- presets ----------------------------------------------------------------
@@ -484,18 +488,91 @@ def preset(name: str) -> ScenarioConfig:
     return ScenarioConfig().with_updates(PRESETS[name])
 
 
+#: top-level key of a config file naming the preset its other keys change
+BASE_KEY = "base"
+
+
+def _has_values(data: dict) -> bool:
+    return any(_has_values(v) if isinstance(v, dict) else True for v in data.values())
+
+
+def _merge(base: dict, changes: dict) -> dict:
+    """``base`` with ``changes`` applied key by key; a section that sets ``kind`` (powder.psd) replaces
+    the base's section, whose keys belong to its own kind."""
+    out = dict(base)
+    for key, value in changes.items():
+        merge = isinstance(value, dict) and isinstance(out.get(key), dict) and "kind" not in value
+        out[key] = _merge(out[key], value) if merge else value
+    return out
+
+
+def _missing_keys(model: type[BaseModel], data: dict, prefix: str = "") -> list[str]:
+    """Dotted keys with a default (not an optional, unset one) that ``data`` leaves out."""
+    missing = []
+    for name, field in model.model_fields.items():
+        annotation = field.annotation
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            sub = data.get(name)
+            missing += _missing_keys(annotation, sub if isinstance(sub, dict) else {}, prefix + name + ".")
+        elif name not in data and field.default is not None:
+            missing.append(prefix + name)
+    return missing
+
+
+def config_from_document(data: dict, source: str = "config") -> ScenarioConfig:
+    """Validate a parsed TOML document: a complete config, or ``base = "<preset>"`` plus the keys it changes.
+
+    A document without ``base`` must give every key (as ``powderbed config show`` writes
+    them); one that leaves keys out is refused rather than filled in from the reference
+    setup, which would silently start the full SPEC.md 3 run (about 19 000 particles, hours).
+    """
+    data = dict(data)
+    base = data.pop(BASE_KEY, None)
+    if base is None:
+        if not _has_values(data):
+            raise ConfigError(
+                f"invalid config ({source}): it sets no value, so it would start the full reference run "
+                f"(SPEC.md 3, about 19 000 particles, hours): name a starting point with "
+                f'base = "quick" or base = "reference" (then the keys to change), or write a complete config '
+                f"with `powderbed config show --preset quick`")
+        cfg = config_from_dict(data, source=source)
+        missing = _missing_keys(ScenarioConfig, data)
+        if missing:
+            raise ConfigError(
+                f"invalid config ({source}): it names no base and leaves out {len(missing)} key(s) "
+                f"({', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''}): add "
+                f'base = "reference" (SPEC.md 3, about 19 000 particles, hours) or base = "quick" at the top to take '
+                f"the others from that preset, or write a complete config with `powderbed config show`")
+        return cfg
+    if not isinstance(base, str) or base not in PRESETS:
+        raise ConfigError(f"invalid config ({source}): '{BASE_KEY}' must name a preset, one of "
+                          f"{', '.join(repr(p) for p in PRESETS)} (got {base!r})")
+    return config_from_dict(_merge(preset(base).to_dict(), data), source=source)
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8-sig")  # a byte-order mark is not part of the TOML
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"invalid config ({path}): not a text file (byte {exc.start} is not UTF-8); "
+                          "a config is a TOML text file") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read config {path}: {exc.strerror or exc}") from None
+
+
 def load_config(path_or_preset: str | Path) -> ScenarioConfig:
-    """Read and validate a TOML config file, or return a preset given its name."""
+    """Read and validate a TOML config file (see :func:`config_from_document`), or return a preset given its name."""
     path = Path(path_or_preset)
-    if path.is_file():
+    if path.exists() and not path.is_dir():
+        text = _read_text(path)
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"invalid config ({path}): not valid TOML: {exc}") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"cannot read config {path}: {exc}") from None
-        return config_from_dict(data, source=str(path))
+        return config_from_document(data, source=str(path))
     if str(path_or_preset) in PRESETS:
         return preset(str(path_or_preset))
+    if path.is_dir():
+        raise ConfigError(f"config '{path}' is a directory: give a TOML file or a preset ({', '.join(PRESETS)})")
     raise ConfigError(f"config '{path_or_preset}' is neither an existing file nor a preset "
                       f"({', '.join(PRESETS)})")

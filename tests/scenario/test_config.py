@@ -63,7 +63,7 @@ def test_with_updates_is_a_validated_copy():
 
 def test_volume_table_psd_from_toml(tmp_path):
     path = tmp_path / "table.toml"
-    path.write_text('[powder.psd]\nkind = "table"\ntable_diameter_um = [15.0, 30.0, 60.0]\n'
+    path.write_text('base = "reference"\n[powder.psd]\nkind = "table"\ntable_diameter_um = [15.0, 30.0, 60.0]\n'
                     'table_cumulative_fraction = [0.0, 0.4, 1.0]\ntable_weighting = "volume"\n')
     cfg = load_config(path)
     assert cfg.powder.psd.largest_diameter() == pytest.approx(60e-6)

@@ -17,7 +17,6 @@ import io
 import json
 import math
 import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from powderbed import __version__
+from powderbed.atomic import write_bytes, write_text
 from powderbed.analysis.anisotropy import anisotropy, distribution_statistics, histogram_pdf
 from powderbed.analysis.density import solid_volume_in_box
 from powderbed.analysis.dirichlet import (cell_mean_heights, cotangent_energies, exponential_rate_fit,
@@ -38,8 +38,6 @@ from powderbed.io.frame import ParticleFrame
 
 UM = 1e-6
 MM = 1e-3
-_UMASK = os.umask(0)
-os.umask(_UMASK)
 
 #: units of the global and strip metrics (those not listed are dimensionless counts or ratios)
 METRIC_UNITS = {
@@ -359,25 +357,6 @@ def _json_safe(value):
     return str(value)
 
 
-def _atomic_write(path: Path, write) -> None:
-    """Write `path` through write(file object) into a temporary file in the same folder, then rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the file the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    _atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
-
-
 def _csv_text(rows: list[dict], columns: list[str]) -> str:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
@@ -410,28 +389,28 @@ def write_layer_analysis(res: LayerAnalysis, out_dir: str | os.PathLike, figures
         "timings_s": res.timings_s,
     }
     written["metrics.json"] = out / "metrics.json"
-    _atomic_text(written["metrics.json"], json.dumps(_json_safe(document), indent=2) + "\n")
+    write_text(written["metrics.json"], json.dumps(_json_safe(document), indent=2) + "\n")
 
     rows = [{"metric": k, "value": v, "unit": METRIC_UNITS.get(k, "1")} for k, v in res.global_metrics.items()]
     written["metrics.csv"] = out / "metrics.csv"
-    _atomic_text(written["metrics.csv"], _csv_text(rows, ["metric", "value", "unit"]))
+    write_text(written["metrics.csv"], _csv_text(rows, ["metric", "value", "unit"]))
 
     columns = list(res.strip_metrics[0].keys()) if res.strip_metrics else ["x0_mm", "x1_mm"]
     written["strips.csv"] = out / "strips.csv"
-    _atomic_text(written["strips.csv"], _csv_text(res.strip_metrics, columns))
+    write_text(written["strips.csv"], _csv_text(res.strip_metrics, columns))
 
     written["distributions.npz"] = out / "distributions.npz"
-    _atomic_write(written["distributions.npz"], lambda fh: np.savez_compressed(fh, **res.distributions))
+    write_bytes(written["distributions.npz"], lambda fh: np.savez_compressed(fh, **res.distributions))
 
     hm = res.height_map
     written["height_map.npz"] = out / "height_map.npz"
-    _atomic_write(written["height_map.npz"], lambda fh: np.savez(
+    write_bytes(written["height_map.npz"], lambda fh: np.savez(
         fh, z_m=hm.z.astype(np.float32), x0_m=hm.x0, y0_m=hm.y0, dx_m=hm.dx, dy_m=hm.dy))
 
     if figures:
         from powderbed.analysis.figures import layer_figures
 
-        written.update(layer_figures(res, out / "figures", _atomic_write))
+        written.update(layer_figures(res, out / "figures", write_bytes))
     return written
 
 

@@ -19,11 +19,13 @@ Root attributes: ``format`` = ``"powderbed.frame"``, ``format_version`` = 1,
 ``powderbed_version``, ``n_particles``, and ``seed`` when ``metadata["seed"]`` is an integer.
 ``/metadata`` is a group whose attribute ``json`` holds ``frame.metadata`` (all run
 parameters, nested) as a JSON string; reading returns that dict unchanged.
-Files are written to a temporary name and moved into place (atomic).
+The file is built in memory and then written to a temporary name and moved into place
+(atomic): a full disk fails in one plain write, never inside the HDF5 library.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -33,7 +35,7 @@ import h5py
 import numpy as np
 
 from powderbed import __version__
-from powderbed.io._atomic import atomic_path
+from powderbed.atomic import write_bytes
 from powderbed.io.errors import FormatError
 from powderbed.io.frame import Box, ParticleFrame
 
@@ -86,7 +88,8 @@ def write(frame: ParticleFrame, path: str | os.PathLike) -> None:
     """Write ``frame`` to ``path`` in the layout above, atomically."""
     frame.validate()
     document = metadata_to_json(frame.metadata)
-    with atomic_path(path) as temporary, h5py.File(temporary, "w") as f:
+    image = io.BytesIO()
+    with h5py.File(image, "w") as f:
         f.attrs["format"] = FORMAT_NAME
         f.attrs["format_version"] = FORMAT_VERSION
         f.attrs["powderbed_version"] = __version__
@@ -111,6 +114,7 @@ def write(frame: ParticleFrame, path: str | os.PathLike) -> None:
             dataset = f.create_dataset(name, data=value)
             dataset.attrs["units"] = _DATASETS[name][0]
         f.create_group("metadata").attrs["json"] = document
+    write_bytes(path, lambda handle: handle.write(image.getbuffer()))
 
 
 def _dataset(f: h5py.File, path: str | os.PathLike, name: str, n: int | None) -> np.ndarray | None:

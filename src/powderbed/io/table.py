@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from powderbed.io._atomic import atomic_path
+from powderbed.atomic import atomic_path
 from powderbed.io._text import QUANTITIES, TextLines, assemble_frame, format_rows, parse_block, parse_integers
 from powderbed.io.errors import FormatError
 from powderbed.io.frame import Box, ParticleFrame

@@ -31,7 +31,7 @@ import numpy as np
 from pyevtk.hl import imageToVTK, pointsToVTK, unstructuredGridToVTK
 from pyevtk.vtk import VtkGroup, VtkTriangle
 
-from powderbed.io._atomic import atomic_path
+from powderbed.atomic import atomic_path
 from powderbed.io._text import assemble_frame, select_frame
 from powderbed.io.errors import FormatError
 from powderbed.io.frame import Box, ParticleFrame

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from powderbed.io._atomic import atomic_path
+from powderbed.atomic import atomic_path
 from powderbed.io._text import TextLines, assemble_frame, format_rows, parse_block, parse_integers
 from powderbed.io.frame import Box, ParticleFrame
 from powderbed.io.units import length_scale

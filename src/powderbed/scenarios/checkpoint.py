@@ -10,6 +10,7 @@ length and items named ``0, 1, ...``.  Reading returns the same nested structure
 
 from __future__ import annotations
 
+import io
 import json
 import os
 from pathlib import Path
@@ -18,7 +19,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from powderbed.io._atomic import atomic_path
+from powderbed.atomic import write_bytes
 
 FORMAT_NAME = "powderbed.checkpoint"
 FORMAT_VERSION = 1
@@ -78,14 +79,18 @@ def _read_node(group: h5py.Group) -> dict | list:
 
 
 def write_checkpoint(path: str | os.PathLike, state: dict) -> Path:
-    """Write ``state`` (nested dict) to ``path`` atomically: a reader sees the old file or the new one."""
+    """Write ``state`` (nested dict) to ``path`` atomically: a reader sees the old file or the new one.
+
+    The file is built in memory first, so a full disk fails in one plain write (DiskFullError
+    naming ``path``) and leaves the previous checkpoint and no temporary file behind.
+    """
     path = Path(path)
-    with atomic_path(path) as temporary:
-        with h5py.File(temporary, "w") as f:
-            f.attrs["__format__"] = FORMAT_NAME
-            f.attrs["__format_version__"] = FORMAT_VERSION
-            _write_node(f, state)
-    return path
+    image = io.BytesIO()
+    with h5py.File(image, "w") as f:
+        f.attrs["__format__"] = FORMAT_NAME
+        f.attrs["__format_version__"] = FORMAT_VERSION
+        _write_node(f, state)
+    return write_bytes(path, lambda handle: handle.write(image.getbuffer()))
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict:
