@@ -459,7 +459,7 @@ def config_from_dict(data: dict, source: str = "config") -> ScenarioConfig:
     try:
         return ScenarioConfig.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, f"config ({source})", ScenarioConfig,
+        raise ConfigError(format_validation_error(exc, f"invalid config ({source})", ScenarioConfig,
                                                   cross_field_keys=tuple(_ALL_DOTTED_KEYS))) from None
     except (TypeError, ValueError, ArithmeticError) as exc:  # a check that met values it cannot compare
         raise ConfigError(f"invalid config ({source}): {exc}") from None

@@ -18,6 +18,9 @@ import errno
 import math
 import os
 import signal
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
@@ -56,9 +59,9 @@ def _value_text(value: Any) -> str:
     return repr(value)
 
 
-def format_validation_error(exc: ValidationError, source: str, model: type[BaseModel] | None = None,
+def format_validation_error(exc: ValidationError, header: str, model: type[BaseModel] | None = None,
                             prefix: str = "", cross_field_keys: tuple[str, ...] = ()) -> str:
-    """One message for all problems of ``exc``, headed by ``source`` (a file name, ``--set``, ...).
+    """One message for all problems of ``exc``, headed by ``header`` (``invalid config (run.toml)``, a file name).
 
     ``model``: the root model validated (for did-you-mean hints and field descriptions);
     ``prefix``: prepended to every key (e.g. ``"analysis."``); ``cross_field_keys``: dotted
@@ -89,8 +92,7 @@ def format_validation_error(exc: ValidationError, source: str, model: type[BaseM
         problems.append(f"{where}: {message}{got}{meaning}")
     if not problems:
         problems = [str(exc)]
-    header = f"invalid {source}:" if len(problems) > 1 else f"invalid {source}: "
-    return header + ("\n  " + "\n  ".join(problems) if len(problems) > 1 else problems[0])
+    return f"{header}:" + ("\n  " + "\n  ".join(problems) if len(problems) > 1 else " " + problems[0])
 
 
 def _os_message(exc: OSError) -> str:
@@ -130,13 +132,9 @@ def describe(exc: BaseException) -> str:
         from powderbed.atomic import DiskFullError
 
         return str(exc if isinstance(exc, DiskFullError) else DiskFullError(exc.filename or "a file"))
-    if isinstance(exc, OSError) and not _is_value_error(exc):
+    if isinstance(exc, OSError):
         return _os_message(exc)
     return str(exc)
-
-
-def _is_value_error(exc: BaseException) -> bool:
-    return isinstance(exc, ValueError)
 
 
 def exit_code(exc: BaseException) -> int:
@@ -144,10 +142,34 @@ def exit_code(exc: BaseException) -> int:
     from powderbed.atomic import is_disk_full
 
     signum = getattr(exc, "signum", None)
-    if isinstance(exc, KeyboardInterrupt):
+    if isinstance(exc, KeyboardInterrupt) or signum is not None:
         return interrupt_exit_code(signum if signum is not None else signal.SIGINT)
     if isinstance(exc, OSError) and is_disk_full(exc):
         return EXIT_FAILED
-    if isinstance(exc, (ValueError, OSError)) or getattr(exc, "bad_input", False):
+    bad_input = getattr(exc, "bad_input", None)
+    if bad_input is not None:
+        return EXIT_BAD_INPUT if bad_input else EXIT_FAILED
+    if isinstance(exc, (ValueError, OSError)):
         return EXIT_BAD_INPUT
     return EXIT_FAILED
+
+
+@contextmanager
+def reported_errors(interrupted: Callable[[KeyboardInterrupt], str] | None = None) -> Iterator[None]:
+    """Around a command's work: print ``Error: <describe(exc)>`` and exit with :func:`exit_code`.
+
+    ``interrupted(exc)`` gives the message for Ctrl-C / SIGTERM (exit 130 / 143); without it an
+    interrupt propagates.  Click's own usage errors pass through unchanged.
+    """
+    import click
+
+    try:
+        yield
+    except KeyboardInterrupt as exc:
+        if interrupted is None:
+            raise
+        click.echo(interrupted(exc), err=True)
+        sys.exit(exit_code(exc))
+    except (ValueError, OSError, RuntimeError) as exc:
+        click.echo(f"Error: {describe(exc)}", err=True)
+        sys.exit(exit_code(exc))

@@ -62,7 +62,7 @@ def test_malformed_input_is_one_clear_error_without_traceback(tmp_path):
     bad = tmp_path / "bad.dump"
     bad.write_text((DATA / "liggghts_layer.dump").read_text().replace("0.7 0.8", "0.7 oops"))
     result = _run(bad, tmp_path / "out.h5")
-    assert result.exit_code == 1
+    assert result.exit_code == 2  # a bad input, as for every command
     assert f"Error: {bad}, line 12: column ys: 'oops' is not a number" in result.output
     assert "Traceback" not in result.output
     assert not (tmp_path / "out.h5").exists()
@@ -70,5 +70,5 @@ def test_malformed_input_is_one_clear_error_without_traceback(tmp_path):
 
 def test_unknown_output_extension_names_the_choices(tmp_path):
     result = _run(DATA / "layer.xyz", tmp_path / "out.pdb")
-    assert result.exit_code == 1
+    assert result.exit_code == 2
     assert "cannot tell the output format from the extension" in result.output

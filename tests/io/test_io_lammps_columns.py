@@ -21,8 +21,12 @@ def _read(tmp_path, text, **options):
 
 
 def test_unwrapped_coordinates_are_wrapped_into_periodic_axes_only(tmp_path):
-    frame = _read(tmp_path, _dump("id xu yu zu radius", ["1 1.25e-3 -0.25e-3 1.5e-3 1e-5"]))
+    frame = _read(tmp_path, _dump("id xu yu zu radius", ["1 1.25e-3 -0.25e-3 1.5e-3 1e-5"],
+                                  box=((0, 1e-3), (0, 1e-3), (0, 2e-3))))
     np.testing.assert_allclose(frame.positions[0], [0.25e-3, 0.75e-3, 1.5e-3], rtol=1e-12)
+    # along the open z axis a centre beyond the box is an error, not wrapped into it
+    with pytest.raises(FormatError, match="outside the box along z"):
+        _read(tmp_path, _dump("id xu yu zu radius", ["1 1.25e-3 -0.25e-3 1.5e-3 1e-5"]))
 
 
 def test_scaled_coordinates_use_the_box_origin_and_lengths(tmp_path):

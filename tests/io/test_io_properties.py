@@ -161,12 +161,17 @@ positive = st.floats(1e-300, 1e300, allow_nan=False, allow_infinity=False)
 
 @st.composite
 def frames(draw):
-    """Frames with arbitrary finite values (any magnitude, subnormals and -0.0 included)."""
+    """Frames with arbitrary finite values (any magnitude, subnormals and -0.0 included); centres lie
+    inside the box along its open axes, anywhere along periodic ones."""
     n = draw(st.integers(1, 8))
     vectors = st.lists(st.tuples(finite, finite, finite), min_size=n, max_size=n)
+    lo, hi = [-1.0, -2.0, 0.0], [1.0, 2.0, 3.0]
+    periodic = draw(st.lists(st.booleans(), min_size=3, max_size=3))
+    axes = [finite if periodic[k] else st.floats(lo[k], hi[k]) for k in range(3)]
+    centres = st.lists(st.tuples(*axes), min_size=n, max_size=n)
     return ParticleFrame(
-        np.array(draw(vectors)), np.array(draw(st.lists(positive, min_size=n, max_size=n))),
-        Box([-1.0, -2.0, 0.0], [1.0, 2.0, 3.0], draw(st.lists(st.booleans(), min_size=3, max_size=3))),
+        np.array(draw(centres)), np.array(draw(st.lists(positive, min_size=n, max_size=n))),
+        Box(lo, hi, periodic),
         ids=np.array(draw(st.lists(st.integers(-2**62, 2**62), min_size=n, max_size=n, unique=True))),
         velocities=np.array(draw(vectors)), angular_velocities=np.array(draw(vectors)),
         time=draw(finite),

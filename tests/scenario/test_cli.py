@@ -44,12 +44,15 @@ def test_bad_override_names_the_key(tmp_path):
 
 
 def test_finished_run_directory_is_refused_without_force(tmp_path):
+    from powderbed.scenarios.rundir import RunDir
+
     run_dir = tmp_path / "done"
-    run_dir.mkdir()
-    (run_dir / "summary.json").write_text("{}")
+    run = RunDir(run_dir)
+    run.start(preset("quick"))
+    run.write_summary({})
     result = _simulate("--preset", "quick", "-o", str(run_dir))
     assert result.exit_code == 2 and "finished run" in result.output and "--force" in result.output
-    assert (run_dir / "summary.json").read_text() == "{}"
+    assert (run_dir / "summary.json").read_text() == "{}\n"
 
 
 def test_resume_without_a_run_and_conflicting_arguments_are_refused(tmp_path):

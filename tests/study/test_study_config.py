@@ -98,7 +98,7 @@ def test_base_config_path_is_relative_to_the_study_file(tmp_path):
 
 
 @pytest.mark.parametrize("text, named", [
-    (QUICK_SWEEP + "workerz = 2\n", "sweep.workerz: unknown key"),
+    (QUICK_SWEEP + "workerz = 2\n", "unknown key 'sweep.workerz'"),
     (QUICK_SWEEP.replace('preset = "quick"', 'preset = "quick"\nconfig = "a.toml"'), "exactly one of base.preset"),
     (QUICK_SWEEP + "bond_numbers = [1.0]\n", "exactly one of sweep.surface_energy_mJ_m2"),
     (QUICK_SWEEP.replace("0.25", "-0.25"), "sweep.surface_energy_mJ_m2 must hold finite values >= 0"),
@@ -107,7 +107,7 @@ def test_base_config_path_is_relative_to_the_study_file(tmp_path):
     (QUICK_SWEEP + "seeds = []\n", "sweep.seeds is empty"),
     (QUICK_SWEEP + "[execution]\nworkers = 0\n", "execution.workers"),
     (QUICK_SWEEP + "[base.overrides]\nseed = 4\n", "must not set 'seed'"),
-    ("[sweep]\nsurface_energy_mJ_m2 = [0.1]\n", "base: Field required"),
+    ("[sweep]\nsurface_energy_mJ_m2 = [0.1]\n", "'base': Field required"),
     (QUICK_SWEEP + "[analysis]\ngrid_mm = 1.0\n", "analysis.grid_mm"),
     (QUICK_SWEEP + "[analysis]\nstrip_length_mm = -1.0\n", "analysis.strip_length_mm"),
     (QUICK_SWEEP.replace('"quick"', '"quik"'), "base.preset: unknown preset 'quik'"),
@@ -164,5 +164,5 @@ def test_study_command_needs_exactly_one_of_a_file_or_quick(tmp_path):
     neither = CliRunner().invoke(main, ["study", "-o", str(tmp_path / "out")])
     assert neither.exit_code == 2 and "give either a STUDY_FILE or --quick" in neither.output
     missing = CliRunner().invoke(main, ["study", str(tmp_path / "nope.toml"), "-o", str(tmp_path / "out")])
-    assert missing.exit_code == 1 and "does not exist" in missing.output
+    assert missing.exit_code == 2 and "does not exist" in missing.output  # a bad input, as for simulate
     assert not (tmp_path / "out").exists()  # nothing was written

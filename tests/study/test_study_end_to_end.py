@@ -229,7 +229,7 @@ def test_report_command_rerenders_from_stored_results_only(study, tmp_path):
 
 def test_report_of_a_directory_without_a_study_is_one_clear_error(tmp_path):
     result = CliRunner().invoke(main, ["report", str(tmp_path)])
-    assert result.exit_code == 1
+    assert result.exit_code == 2
     assert "is not a study directory" in result.output and "Traceback" not in result.output
 
 
@@ -246,7 +246,7 @@ def test_changed_config_is_refused_unless_forced(study, tmp_path):
     changed_analysis = tmp_path / "analysis.toml"
     changed_analysis.write_text(MINI_STUDY.replace("grid_um = 2.0", "grid_um = 4.0"))
     result = CliRunner().invoke(main, ["study", str(changed_analysis), "-o", str(copy)])
-    assert result.exit_code == 1 and "analysis options changed" in result.output
+    assert result.exit_code == 2 and "analysis options changed" in result.output
 
     # forced, an analysis change re-analyses the stored layers without simulating them again
     finals = {p: p.stat().st_mtime_ns for p in copy.glob("layers/*/final.h5")}

@@ -116,7 +116,7 @@ def test_counts_of_the_other_engine_are_refused(tmp_path):
     with pytest.raises(StudyError, match="give --ranks instead"):
         run_study(_plan(QUICK_SWEEP).with_engine("lammps"), tmp_path / "b", threads=2)
     result = CliRunner().invoke(main, ["study", "--quick", "-o", str(tmp_path / "c"), "--ranks", "2"])
-    assert result.exit_code == 1 and "--engine lammps" in result.output and "Traceback" not in result.output
+    assert result.exit_code == 2 and "--engine lammps" in result.output and "Traceback" not in result.output
 
 
 def test_a_lammps_layer_resumes_from_its_restart_files(tmp_path):

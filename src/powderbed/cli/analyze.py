@@ -42,8 +42,9 @@ def _options_error(exc: ValidationError) -> str:
 @click.option("--substrate-z-um", type=float, default=0.0, show_default=True, help="Substrate height (um).")
 @click.option("--extra-iso", is_flag=True, help="Also compute Sdq, Sdr, Sal, Str with surfalize.")
 @click.option("--no-figures", is_flag=True, help="Skip the PNG figures.")
+@click.option("--force", is_flag=True, help="Replace the results of an earlier analysis in the output folder.")
 def analyze(input_path, out_dir, file_format, units, box, window_x_mm, strip_length_mm, grid_um, h_ref, gap_um,
-            margin_um, substrate_z_um, extra_iso, no_figures) -> None:
+            margin_um, substrate_z_um, extra_iso, no_figures, force) -> None:
     """Analyse the deposited layer in INPUT (SPEC.md 4): packing fraction, roughness, Q_k, Dirichlet energy.
 
     \b
@@ -54,11 +55,15 @@ def analyze(input_path, out_dir, file_format, units, box, window_x_mm, strip_len
     For the output of `powderbed simulate` the window and strips default to what a study
     uses for that run: (0, 0.7 L) and L / 10 for its slice length L.
     """
-    from powderbed.analysis.layer import AnalysisOptions, analyze_layer, write_layer_analysis
+    from powderbed.analysis.defaults import options_for
+    from powderbed.analysis.layer import analyze_layer, write_layer_analysis
+    from powderbed.errors import reported_errors
     from powderbed.io import Box, read_frame
     from powderbed.io.units import length_scale
-    from powderbed.study.config import recorded_analysis_defaults
 
+    if (out_dir / "metrics.json").exists() and not force:
+        raise click.UsageError(f"{out_dir} already holds an analysis (metrics.json); replace it with --force "
+                               "or choose another -o")
     try:
         box_si = None
         if box is not None:
@@ -68,28 +73,23 @@ def analyze(input_path, out_dir, file_format, units, box, window_x_mm, strip_len
         frame = read_frame(input_path, format=file_format, units=units, box=box_si)
     except (ValueError, OSError) as exc:
         raise click.UsageError(f"cannot read {input_path}: {exc}") from None
-    if gap_um is None:
-        recorded = frame.metadata.get("gap_um")
-        gap_um = float(recorded) if isinstance(recorded, (int, float)) and recorded > 0 else 100.0
-    # window and strips as a study analyses the run (scaled to its slice length), else SPEC's
-    scenario_defaults = recorded_analysis_defaults(frame.metadata)
-    source = "the spreading run recorded in the file" if scenario_defaults else "SPEC defaults"
-    if window_x_mm is None:
-        window_x_mm = scenario_defaults.get("window_x_mm", (0.0, 7.0))
-        click.echo(f"window x = {window_x_mm[0]:g}-{window_x_mm[1]:g} mm (from {source}; --window-x-mm to change)")
-    if strip_length_mm is None:
-        strip_length_mm = scenario_defaults.get("strip_length_mm", 1.0)
     try:
-        opts = AnalysisOptions(window_x_mm=window_x_mm, strip_length_mm=strip_length_mm, grid_um=grid_um,
-                               h_ref=h_ref, gap_um=gap_um, margin_um=margin_um, substrate_z_um=substrate_z_um,
-                               include_extra_iso=extra_iso)
+        opts, source = options_for(frame, window_x_mm=window_x_mm, strip_length_mm=strip_length_mm, grid_um=grid_um,
+                                   h_ref=h_ref, gap_um=gap_um, margin_um=margin_um, substrate_z_um=substrate_z_um,
+                                   include_extra_iso=extra_iso)
     except ValidationError as exc:
         raise click.UsageError(_options_error(exc)) from None
+    if window_x_mm is None:
+        click.echo(f"window x = {opts.window_x_mm[0]:g}-{opts.window_x_mm[1]:g} mm (from {source}; "
+                   "--window-x-mm to change)")
+    with reported_errors():
+        out_dir.mkdir(parents=True, exist_ok=True)  # a bad output path fails now, not after the analysis
     try:
         res = analyze_layer(frame, opts)
     except ValueError as exc:
         raise click.UsageError(f"{input_path}: {exc}") from None
-    written = write_layer_analysis(res, out_dir, figures=not no_figures)
+    with reported_errors():
+        written = write_layer_analysis(res, out_dir, figures=not no_figures)
     g = res.global_metrics
     click.echo(f"{input_path}: {g['n_particles']} particles, {g['n_triangles']} triangles in x = "
                f"{opts.window_x_mm[0]:g}-{opts.window_x_mm[1]:g} mm")

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import sys
-
 import click
 
-from powderbed.config import PRESETS, ConfigError, load_config, preset
+from powderbed.config import PRESETS, load_config, preset
+from powderbed.errors import reported_errors
 
 
 @click.group("config")
@@ -25,11 +24,8 @@ def show(source: str | None, preset_name: str | None) -> None:
     """
     if source is not None and preset_name is not None:
         raise click.UsageError("give either SOURCE or --preset, not both")
-    try:
+    with reported_errors():
         cfg = load_config(source) if source is not None else preset(preset_name or "reference")
-    except ConfigError as exc:
-        click.echo(f"Error: {exc}", err=True)
-        sys.exit(2)
     click.echo(cfg.to_toml(), nl=False)
 
 
@@ -37,11 +33,8 @@ def show(source: str | None, preset_name: str | None) -> None:
 @click.argument("source")
 def check(source: str) -> None:
     """Validate SOURCE (a config file or preset name); print what the run will be."""
-    try:
+    with reported_errors():
         cfg = load_config(source)
-    except ConfigError as exc:
-        click.echo(f"Error: {exc}", err=True)
-        sys.exit(2)
     g, p = cfg.geometry, cfg.powder
     click.echo(f"{source}: valid. L = {g.length_mm} mm, W = {g.width_mm} mm, gap {g.gap_um} um, "
                f"{p.solid_volume_mm3} mm^3 of powder, gamma = {cfg.material.surface_energy_mJ_m2} mJ/m^2, "

@@ -45,12 +45,13 @@ def convert(input_path, output_path, source_format, target_format, units, box, p
       powderbed convert yade_export.txt layer.vtu --from yade --units mm --box 0 0 0 10 1 1
       powderbed convert spheres.csv layer.dump --columns x,y,z,r --units um
     """
+    from powderbed.errors import reported_errors
     from powderbed.io import Box, read_frame, write_frame
     from powderbed.io.units import length_scale
 
     flags = _periodic_flags(periodic) if periodic is not None else None
     options = {} if columns is None else {"columns": columns}
-    try:
+    with reported_errors():
         box_si = None
         if box is not None:
             scale = length_scale(units)
@@ -59,10 +60,11 @@ def convert(input_path, output_path, source_format, target_format, units, box, p
         frame = read_frame(input_path, format=source_format, units=units, box=box_si, timestep=timestep, **options)
         if flags is not None and box_si is None:
             frame.box = Box(frame.box.lo, frame.box.hi, flags)
+            frame.validate()  # an axis made open must still hold every centre
         written = write_frame(frame, output_path, format=target_format)
-    except (ValueError, OSError) as exc:
-        raise click.ClickException(str(exc)) from None
-    source = frame.metadata.get("source", {})
+    # a powderbed file records its provenance as a string ("source" of a simulate run), a reader as a dict
+    source = frame.metadata.get("source")
+    source = source if isinstance(source, dict) else {}
     lo, hi = frame.box.lo * 1e3, frame.box.hi * 1e3
     periodic_axes = "".join(a for a, p in zip(_AXES, frame.box.periodic) if p) or "none"
     click.echo(f"read {len(frame)} particles from {input_path} ({source.get('format', 'hdf5')}"
@@ -70,7 +72,7 @@ def convert(input_path, output_path, source_format, target_format, units, box, p
                + ")")
     click.echo(f"  box [{lo[0]:.6g}, {hi[0]:.6g}] x [{lo[1]:.6g}, {hi[1]:.6g}] x [{lo[2]:.6g}, {hi[2]:.6g}] mm, "
                f"periodic: {periodic_axes}" + (" (bounding box of the spheres: pass --box to set it)" if "box_from" in frame.metadata and box_si is None else ""))
-    if units is None and source.get("format") not in (None, "hdf5") and frame.radii.max() > 1e-2:
+    if units is None and source.get("format") not in (None, "hdf5") and len(frame) and frame.radii.max() > 1e-2:
         click.echo(f"warning: radii up to {frame.radii.max():.3g} m; if {input_path.name} is not in metres, "
                    "pass --units (e.g. --units um)", err=True)
     click.echo(f"wrote {written}")

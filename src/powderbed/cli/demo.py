@@ -28,10 +28,13 @@ def demo(out_dir: Path, particles: int, duration_ms: float, gamma_mj: float, see
     """
     from powderbed import Material
     from powderbed.engine import PlaneWall, Simulation
+    from powderbed.errors import reported_errors
     from powderbed.io import write_frame
     from powderbed.psd import LogNormalPSD
     from powderbed.scenarios.generation import place_without_overlap
 
+    with reported_errors():
+        out_dir.mkdir(parents=True, exist_ok=True)  # a bad output path fails before the run, not after it
     rng = np.random.default_rng(seed)
     psd = LogNormalPSD.from_percentiles(24e-6, 37e-6, 56e-6, d_min=12e-6, d_max=79e-6)
     radii = psd.sample(particles, rng) / 2
@@ -56,9 +59,9 @@ def demo(out_dir: Path, particles: int, duration_ms: float, gamma_mj: float, see
                    f"({time.perf_counter() - start:.1f} s)")
 
     sim.step(n_steps, callback=progress, callback_every=max(1, -(-n_steps // 8)))
-    out_dir.mkdir(parents=True, exist_ok=True)
     frame = sim.to_frame(metadata={"command": "powderbed demo", "seed": seed})
-    path = write_frame(frame, out_dir / "final.h5")
+    with reported_errors():
+        path = write_frame(frame, out_dir / "final.h5")
     heights = sim.positions[:, 2] + sim.radii
     click.echo(f"bed height {heights.max() * 1e6:.1f} um (top of the highest particle); "
                f"{n_steps * particles / (time.perf_counter() - start):.3g} particle-steps/s")

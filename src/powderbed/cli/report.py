@@ -11,13 +11,9 @@ import click
 @click.argument("study_dir", type=click.Path(file_okay=False, path_type=Path))
 def report(study_dir: Path) -> None:
     """Regenerate layers.csv, strips.csv, figures/ and report.html of STUDY_DIR without re-running anything."""
+    from powderbed.errors import reported_errors
     from powderbed.study.report import build_report
-    from powderbed.study.tables import ResultsError
 
-    try:
+    with reported_errors():
         path = build_report(study_dir)
-    except ResultsError as exc:
-        raise click.ClickException(str(exc)) from None
-    except OSError as exc:
-        raise click.ClickException(f"cannot write the report into {study_dir}: {exc}") from None
     click.echo(f"report: {path}")

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import sys
 import tomllib
 from pathlib import Path
 
 import click
 
-from powderbed.config import PRESETS, ConfigError, load_config, preset
+from powderbed.config import PRESETS, load_config, preset
 
 
 def _parse_override(text: str) -> tuple[str, object]:
@@ -21,11 +20,6 @@ def _parse_override(text: str) -> tuple[str, object]:
     except tomllib.TOMLDecodeError:
         parsed = value.strip()  # a bare word: a string
     return key.strip(), parsed
-
-
-def _fail(message: str, code: int) -> None:
-    click.echo(f"Error: {message}", err=True)
-    sys.exit(code)
 
 
 @click.command("simulate")
@@ -51,10 +45,10 @@ def simulate(config_source, preset_name, run_dir, resume_dir, force, overrides, 
       powderbed simulate run.toml -o runs/a --set seed=2
       powderbed simulate --resume runs/a
     """
-    from powderbed.scenarios.checkpoint import CheckpointError
-    from powderbed.scenarios.generation import PlacementError
+    from powderbed.backends import run_scenario
+    from powderbed.errors import reported_errors
     from powderbed.scenarios.progress import RunProgress
-    from powderbed.scenarios.spreading import RunDirError, RunInterrupted, run_spreading
+    from powderbed.scenarios.spreading import RunInterrupted
 
     if resume_dir is not None:
         if config_source or preset_name or overrides or (run_dir and Path(run_dir) != resume_dir):
@@ -66,43 +60,24 @@ def simulate(config_source, preset_name, run_dir, resume_dir, force, overrides, 
             raise click.UsageError("give the run directory with -o RUN_DIR")
         if (config_source is None) == (preset_name is None):
             raise click.UsageError("give either CONFIG (a file or preset name) or --preset NAME")
-        try:
+        with reported_errors():
             cfg = load_config(config_source) if config_source is not None else preset(preset_name)
             if overrides:
                 cfg = cfg.with_updates(dict(_parse_override(o) for o in overrides), source="--set")
-        except ConfigError as exc:
-            _fail(str(exc), 2)
     if ranks > 1 and engine != "lammps":
         raise click.UsageError("--ranks needs --engine lammps (the native engine uses threads: numerics.threads)")
 
-    if engine == "lammps":
-        try:
-            from powderbed.lammps import run_spreading_lammps
-        except ImportError as exc:
-            _fail(f"the LAMMPS engine is not available ({exc}); install it with `pip install powderbed[lammps]` "
-                  f"or use --engine native", 2)
-        runner = lambda c, d, resume, force, progress: run_spreading_lammps(  # noqa: E731
-            c, d, ranks=ranks, resume=resume, force=force, progress=progress)
-    else:
-        runner = run_spreading
+    def interrupted(exc: KeyboardInterrupt) -> str:
+        if isinstance(exc, RunInterrupted):
+            return (f"Interrupted: checkpoint written to {exc.checkpoint}; continue with "
+                    f"`powderbed simulate --resume {run_dir}`")
+        return ("Interrupted before the first checkpoint; nothing to resume from "
+                f"(`powderbed simulate --resume {run_dir}` starts again from t = 0).")
 
-    try:
+    with reported_errors(interrupted):
         with RunProgress(f"powderbed simulate -> {run_dir}") as progress:
-            summary = runner(cfg, run_dir, resume=resume_dir is not None, force=force, progress=progress)
-    except ConfigError as exc:
-        _fail(str(exc), 2)
-    except (RunDirError, CheckpointError, PlacementError) as exc:
-        _fail(str(exc), 2)
-    except RunInterrupted as exc:
-        click.echo(f"Interrupted: checkpoint written to {exc.checkpoint}; continue with "
-                   f"`powderbed simulate --resume {run_dir}`", err=True)
-        sys.exit(130)
-    except KeyboardInterrupt:
-        click.echo("Interrupted before the first checkpoint; nothing to resume from "
-                   f"(`powderbed simulate --resume {run_dir}` starts again from t = 0).", err=True)
-        sys.exit(130)
-    except RuntimeError as exc:  # SimulationUnstable and other engine failures carry their own advice
-        _fail(str(exc), 1)
+            summary = run_scenario(cfg, run_dir, engine=engine, ranks=ranks, resume=resume_dir is not None,
+                                   force=force, progress=progress)
 
     click.echo(f"Finished: {summary['n_particles']} particles in the domain, {summary['removed_count']} removed, "
                f"{summary['steps']} steps in {summary['wall_time_s']:.1f} s wall "

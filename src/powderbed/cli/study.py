@@ -33,28 +33,25 @@ def study(study_file: Path | None, study_dir: Path, quick: bool, workers: int | 
     """
     from rich.console import Console
 
-    from powderbed.config import ConfigError
-    from powderbed.study.config import StudyConfigError, load_study
+    from powderbed.errors import reported_errors
+    from powderbed.study.config import load_study
     from powderbed.study.report import build_report
-    from powderbed.study.runner import StudyError, StudyInterrupted, run_study
+    from powderbed.study.runner import StudyInterrupted, run_study
 
     if quick == (study_file is not None):
         raise click.UsageError("give either a STUDY_FILE or --quick (the packaged quick study), not both or neither")
     console = Console()
-    try:
+    with reported_errors():
         plan = load_study(None if quick else study_file)
         if engine is not None:
             plan = plan.with_engine(engine)
-        outcome = run_study(plan, study_dir, workers=workers, threads=threads, ranks=ranks, force=force,
-                            console=console)
+        try:
+            outcome = run_study(plan, study_dir, workers=workers, threads=threads, ranks=ranks, force=force,
+                                console=console)
+        except StudyInterrupted as exc:
+            console.print(f"[yellow]{exc}[/]")
+            raise SystemExit(exc.exit_code) from None
         report = build_report(study_dir)
-    except StudyInterrupted as exc:
-        console.print(f"[yellow]{exc}[/]")
-        raise SystemExit(130) from None
-    except (StudyConfigError, StudyError, ConfigError) as exc:
-        raise click.ClickException(str(exc)) from None
-    except OSError as exc:
-        raise click.ClickException(f"cannot write the study into {study_dir}: {exc}") from None
     ran, skipped = outcome["ran"], outcome["skipped"]
     console.print(f"{len(ran)} layer(s) run, {len(skipped)} already done, in {outcome['wall_s']:.1f} s")
     click.echo(f"report: {report}")

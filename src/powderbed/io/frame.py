@@ -85,8 +85,9 @@ class ParticleFrame:
     def __len__(self) -> int:
         return int(self.radii.shape[0])
 
-    def validate(self) -> None:
-        """Raise ValueError naming the first problem: NaN coordinates or non-positive radii."""
+    def validate(self, within_box: bool = True) -> None:
+        """Raise ValueError naming the first problem: NaN coordinates, non-positive radii, an id
+        used twice or, with ``within_box``, a centre outside the box along a non-periodic axis."""
         bad = ~np.all(np.isfinite(self.positions), axis=1)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
@@ -95,3 +96,20 @@ class ParticleFrame:
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(f"particle id {self.ids[i]} has an invalid radius {self.radii[i]} (must be > 0)")
+        order = np.argsort(self.ids, kind="stable")
+        repeated = np.flatnonzero(self.ids[order][1:] == self.ids[order][:-1])
+        if repeated.size:
+            raise ValueError(f"particle id {self.ids[order][repeated[0]]} appears {int(np.sum(self.ids == self.ids[order][repeated[0]]))} "
+                             "times (ids must be unique)")
+        if within_box:
+            for axis in np.flatnonzero(~self.box.periodic):
+                tol = 1e-9 * self.box.lengths[axis]
+                coordinate = self.positions[:, axis]
+                outside = (coordinate < self.box.lo[axis] - tol) | (coordinate > self.box.hi[axis] + tol)
+                if outside.any():
+                    i = int(np.flatnonzero(outside)[0])
+                    name = "xyz"[axis]
+                    raise ValueError(
+                        f"{int(outside.sum())} particle centre(s) lie outside the box along {name} "
+                        f"[{self.box.lo[axis]:.6g}, {self.box.hi[axis]:.6g}] m (not periodic), e.g. id {self.ids[i]} at "
+                        f"{name} = {coordinate[i]:.6g} m; give the right box (or units) for this configuration")

@@ -85,8 +85,8 @@ def metadata_to_json(metadata: dict) -> str:
 
 
 def write(frame: ParticleFrame, path: str | os.PathLike) -> None:
-    """Write ``frame`` to ``path`` in the layout above, atomically."""
-    frame.validate()
+    """Write ``frame`` to ``path`` in the layout above, atomically (centres outside an open box are kept)."""
+    frame.validate(within_box=False)
     document = metadata_to_json(frame.metadata)
     image = io.BytesIO()
     with h5py.File(image, "w") as f:

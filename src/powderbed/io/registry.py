@@ -14,6 +14,7 @@ from pathlib import Path
 from types import ModuleType
 
 from powderbed.io import hdf5, lammps, mercurydpm, table, vtk, xyz, yade
+from powderbed.io.errors import FormatError
 from powderbed.io.frame import Box, ParticleFrame
 
 _SNIFF_BYTES = 4096
@@ -97,7 +98,17 @@ def read_frame(
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
-    return _reader(path, format, options).read(path, units=units, box=box, timestep=timestep, **options)
+    frame = _reader(path, format, options).read(path, units=units, box=box, timestep=timestep, **options)
+    _checked(frame, path)
+    return frame
+
+
+def _checked(frame: ParticleFrame, path: Path) -> None:
+    """Every frame read is valid: finite centres inside the box (open axes), positive radii, unique ids."""
+    try:
+        frame.validate()
+    except ValueError as exc:
+        raise FormatError(path, str(exc)) from None
 
 
 def iter_frames(
@@ -112,10 +123,11 @@ def iter_frames(
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     module = _reader(path, format, options)
-    if hasattr(module, "iter_frames"):
-        yield from module.iter_frames(path, units=units, box=box, **options)
-    else:
-        yield module.read(path, units=units, box=box, timestep=None, **options)
+    frames = (module.iter_frames(path, units=units, box=box, **options) if hasattr(module, "iter_frames")
+              else [module.read(path, units=units, box=box, timestep=None, **options)])
+    for frame in frames:
+        _checked(frame, path)
+        yield frame
 
 
 def write_frame(frame: ParticleFrame, path: str | os.PathLike, format: str | None = None) -> Path:

@@ -211,7 +211,7 @@ def _write_vtk(path: Path, suffix: str, writer, *args, **kwargs) -> Path:
 
 def write(frame: ParticleFrame, path: str | os.PathLike) -> Path:
     """Write the spheres of ``frame`` as a ``.vtu`` point cloud (SI units), atomically."""
-    frame.validate()
+    frame.validate(within_box=False)
     data = {
         "radius": frame.radii.copy(),
         "diameter": 2.0 * frame.radii,

@@ -24,12 +24,13 @@ import numpy as np
 from powderbed.config import ScenarioConfig
 from powderbed.lammps.model import granular_model, median_radius
 from powderbed.materials import Material
+from powderbed.scenarios.rundir import CHECKPOINTS
 
 #: file names inside the run directory
 DATA_FILE = "lammps/initial.data"
 DECK_FILE = "lammps/in.spreading"
 RESUME_DECK_FILE = "lammps/in.resume"
-RESTART_FILES = ("lammps/restart.a", "lammps/restart.b")
+RESTART_FILES = CHECKPOINTS["lammps"]  # the run directory's module owns the checkpoint names
 FINAL_DUMP = "lammps/final.lammpstrj"
 SNAPSHOT_DUMP = "lammps/snapshots/snap.*.lammpstrj"
 #: per-atom columns of the final dump, in order

@@ -11,10 +11,8 @@ the files a native run leaves (config.toml, log.csv, final.h5, final.vtu, summar
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
-import shutil
 import subprocess
 import time
 from collections.abc import Callable
@@ -29,11 +27,11 @@ from powderbed.lammps.deck import (DATA_FILE, DECK_FILE, FINAL_DUMP, RESTART_FIL
                                    SNAPSHOT_DUMP, THERMO_COLUMNS, SpreadingPlan, build_deck, plan_from_config)
 from powderbed.lammps.model import viscoelastic_damping
 from powderbed.lammps.runtime import LammpsResult, LammpsRuntime, find_runtime, run_lammps
-from powderbed.scenarios.spreading import (LOG_COLUMNS, RUN_FILES, RunDirError, RunInterrupted, check_run_dir,
-                                           config_for_run, generate_powder, run_metadata, time_step)
+from powderbed.scenarios.rundir import FINAL, FINAL_VTK, LOG, SNAPSHOTS, RunDir, RunDirError
+from powderbed.scenarios.spreading import LOG_COLUMNS, RunInterrupted, generate_powder, run_metadata, time_step
 
-#: what a LAMMPS run adds to the native run files (removed by force=True)
-LAMMPS_RUN_FILES = ("lammps",)
+#: files LAMMPS itself writes into the run directory (recorded in the manifest before it runs)
+LAMMPS_OUTPUTS = (*RESTART_FILES, "lammps/log.lammps", FINAL_DUMP, RESUME_DECK_FILE)
 
 
 def restart_step(runtime: LammpsRuntime, restart_file: Path) -> int | None:
@@ -149,24 +147,18 @@ def read_lammps_dump(path: Path, plan: SpreadingPlan) -> ParticleFrame:
     return frame
 
 
-def _convert_snapshots(run_dir: Path, plan: SpreadingPlan, metadata: dict) -> None:
+def _convert_snapshots(run: RunDir, plan: SpreadingPlan, metadata: dict) -> None:
     """LAMMPS snapshot dumps -> snapshots/snapshot_<index>.h5 as the native engine names them."""
-    (run_dir / "snapshots").mkdir(exist_ok=True)
+    run_dir = run.path
+    run.record_folder(SNAPSHOTS)
     dumps = (run_dir / SNAPSHOT_DUMP).parent
     for dump in sorted(dumps.glob("snap.*.lammpstrj")):
         step = int(dump.name.split(".")[1])
         frame = read_lammps_dump(dump, plan)
         frame.metadata = {**metadata, "step": step, "removed_count": metadata["psd_sample"]["count"] - len(frame)}
-        write_frame(frame, run_dir / "snapshots" / f"snapshot_{step // plan.snapshot_every:06d}.h5")
-
-
-def _clear(run_dir: Path) -> None:
-    for name in RUN_FILES + LAMMPS_RUN_FILES:
-        path = run_dir / name
-        if path.is_dir():
-            shutil.rmtree(path)
-        elif path.exists():
-            path.unlink()
+        name = f"{SNAPSHOTS}/snapshot_{step // plan.snapshot_every:06d}.h5"
+        run.record(name)
+        write_frame(frame, run_dir / name)
 
 
 def _scenario(cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray, SpreadingPlan, dict, str]:
@@ -178,10 +170,11 @@ def _scenario(cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray, SpreadingPla
     return radii, positions, plan, metadata, provenance
 
 
-def _write_inputs(cfg: ScenarioConfig, run_dir: Path, radii: np.ndarray, positions: np.ndarray,
+def _write_inputs(cfg: ScenarioConfig, run: RunDir, radii: np.ndarray, positions: np.ndarray,
                   plan: SpreadingPlan, provenance: str) -> None:
-    (run_dir / SNAPSHOT_DUMP).parent.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.toml").write_text(cfg.to_toml())
+    run_dir = run.path
+    run.start(cfg)
+    run.record(DATA_FILE, DECK_FILE, *LAMMPS_OUTPUTS, patterns=(SNAPSHOT_DUMP,))
     lo, hi = plan.box()
     write_sphere_data(run_dir / DATA_FILE, positions, radii, plan.material.density, lo, hi,
                       title=f"powderbed initial powder, {provenance}")
@@ -194,12 +187,11 @@ def prepare_lammps_run(cfg: ScenarioConfig, run_dir: str | os.PathLike, force: b
     For a cluster: copy run_dir there, run `mpirun -n N lmp -in lammps/in.spreading -log lammps/log.lammps`
     inside it, copy it back and call import_lammps_run(run_dir).
     """
-    run_dir = Path(run_dir)
-    check_run_dir(run_dir, resume=False, force=force)
-    _clear(run_dir)
+    run = RunDir(run_dir, "lammps")
+    run.prepare(resume=False, force=force)
     radii, positions, plan, _, provenance = _scenario(cfg)
-    _write_inputs(cfg, run_dir, radii, positions, plan, provenance)
-    return run_dir / DECK_FILE
+    _write_inputs(cfg, run, radii, positions, plan, provenance)
+    return run.path / DECK_FILE
 
 
 def import_lammps_run(run_dir: str | os.PathLike) -> dict:
@@ -219,7 +211,9 @@ def import_lammps_run(run_dir: str | os.PathLike) -> dict:
     cfg = load_config(run_dir / "config.toml")
     radii, _, plan, metadata, _ = _scenario(cfg)
     result = LammpsResult(log_file=logs[0])
-    monitor = _ThermoMonitor(plan, len(radii), run_dir / "log.csv", None, None, live=False)
+    run = RunDir(run_dir, "lammps")
+    run.record(LOG)
+    monitor = _ThermoMonitor(plan, len(radii), run_dir / LOG, None, None, live=False)
     try:
         with logs[0].open() as log:
             for raw in log:
@@ -229,7 +223,7 @@ def import_lammps_run(run_dir: str | os.PathLike) -> dict:
     finally:
         monitor.close()
     wall = result.total_wall_s if math.isfinite(result.total_wall_s) else sum(result.loop_times_s)
-    return _finish(cfg, plan, run_dir, metadata, wall, monitor, result.version, result.ranks)
+    return _finish(cfg, plan, run, metadata, wall, monitor, result.version, result.ranks)
 
 
 def run_spreading_lammps(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, ranks: int = 1,
@@ -249,18 +243,17 @@ def run_spreading_lammps(cfg: ScenarioConfig | None, run_dir: str | os.PathLike,
     if ranks < 1:
         raise ValueError(f"ranks must be a positive number of MPI ranks, got {ranks}")
     runtime = find_runtime()
-    run_dir = Path(run_dir)
-    action = check_run_dir(run_dir, resume, force)
+    run = RunDir(run_dir, "lammps")
+    run_dir = run.path
+    action = run.prepare(resume, force)
     if action == "finished":
-        return json.loads((run_dir / "summary.json").read_text())
-    cfg = config_for_run(cfg, run_dir, action, "run_spreading_lammps")
-    if action == "new":
-        _clear(run_dir)
+        return run.summary()
+    cfg = run.config_for_run(cfg, action, "run_spreading_lammps")
 
     radii, positions, plan, metadata, provenance = _scenario(cfg)
     checkpoint = latest_restart(runtime, run_dir) if action == "resume" else None
     if checkpoint is None:
-        _write_inputs(cfg, run_dir, radii, positions, plan, provenance)
+        _write_inputs(cfg, run, radii, positions, plan, provenance)
         deck = DECK_FILE
     else:
         restart_file, step = checkpoint
@@ -268,7 +261,8 @@ def run_spreading_lammps(cfg: ScenarioConfig | None, run_dir: str | os.PathLike,
                                                            provenance=provenance))
         deck = RESUME_DECK_FILE
 
-    monitor = _ThermoMonitor(plan, len(radii), run_dir / "log.csv", checkpoint[1] if checkpoint else None,
+    run.record(LOG)
+    monitor = _ThermoMonitor(plan, len(radii), run_dir / LOG, checkpoint[1] if checkpoint else None,
                              progress)
     try:
         result = run_lammps(deck, ranks=ranks, cwd=run_dir, log_file="lammps/log.lammps", on_line=monitor,
@@ -281,11 +275,12 @@ def run_spreading_lammps(cfg: ScenarioConfig | None, run_dir: str | os.PathLike,
     finally:
         monitor.close()
     wall = monitor.wall_before + time.perf_counter() - monitor.started
-    return _finish(cfg, plan, run_dir, metadata, wall, monitor, result.version, ranks)
+    return _finish(cfg, plan, run, metadata, wall, monitor, result.version, ranks)
 
 
-def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run_dir: Path, metadata: dict, wall: float,
+def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run: RunDir, metadata: dict, wall: float,
             monitor: _ThermoMonitor, version: str, ranks: int) -> dict:
+    run_dir = run.path
     frame = read_lammps_dump(run_dir / FINAL_DUMP, plan)
     n_initial = metadata["psd_sample"]["count"]
     engine = {
@@ -296,12 +291,13 @@ def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run_dir: Path, metadata: d
     }
     frame.metadata = {**metadata, **engine, "step": plan.end_step, "dt_s": plan.dt,
                       "removed_count": n_initial - len(frame)}
-    write_frame(frame, run_dir / "final.h5")
+    run.record(FINAL, *([FINAL_VTK] if cfg.output.vtk else []))
+    write_frame(frame, run_dir / FINAL)
     if cfg.output.vtk:
         from powderbed.io.vtk import write as write_vtu
-        write_vtu(frame, run_dir / "final.vtu")
+        write_vtu(frame, run_dir / FINAL_VTK)
     if plan.snapshot_every:
-        _convert_snapshots(run_dir, plan, frame.metadata)
+        _convert_snapshots(run, plan, frame.metadata)
     material = plan.material
     r_min = float(plan.min_radius)
     summary = {
@@ -323,9 +319,4 @@ def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run_dir: Path, metadata: d
         "files": {"config": "config.toml", "final": "final.h5", "log": "log.csv", "lammps_deck": DECK_FILE,
                   "lammps_log": "lammps/log.lammps", **({"final_vtk": "final.vtu"} if cfg.output.vtk else {})},
     }
-    tmp = run_dir / ".summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, run_dir / "summary.json")
-    for name in RESTART_FILES:
-        (run_dir / name).unlink(missing_ok=True)
-    return summary
+    return run.write_summary(summary)

@@ -8,10 +8,10 @@ until ``phases.end_time_s``).  The substrate spans 0 <= x <= L: particles whose 
 removed and counted.  All event times are converted once to step numbers, so the schedule depends only
 on the step counter: that is what makes a resumed run bit-identical to an uninterrupted one.
 
-``run_dir`` receives ``config.toml`` (first), ``log.csv`` (one row per log interval),
-``checkpoint.h5`` (while running, every ``checkpoint_interval_wall_s``; on Ctrl-C),
-``snapshots/`` (optional), ``final.h5``, ``final.vtu`` and ``summary.json`` (last: its
-presence marks a finished run).
+``run_dir`` receives ``manifest.json`` and ``config.toml`` (first), ``log.csv`` (one row per
+log interval), ``checkpoint.h5`` (while running, every ``checkpoint_interval_wall_s``; on
+Ctrl-C or SIGTERM), ``snapshots/`` (optional), ``final.h5``, ``final.vtu`` and ``summary.json``
+(last: its presence marks a finished run); :mod:`powderbed.scenarios.rundir` owns that layout.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ import csv
 import json
 import math
 import os
-import shutil
 import signal
 import threading
 import time
@@ -31,31 +30,30 @@ from typing import Callable
 import numpy as np
 
 from powderbed import __version__
-from powderbed.config import ConfigError, ScenarioConfig, load_config
-from powderbed.materials import bond_number
+from powderbed.atomic import disk_errors
+from powderbed.config import ScenarioConfig
 from powderbed.psd import sample_solid_volume, summarize
 from powderbed.scenarios.checkpoint import read_checkpoint, write_checkpoint
 from powderbed.scenarios.generation import place_without_overlap
+from powderbed.scenarios.rundir import FINAL, FINAL_VTK, LOG, SNAPSHOTS, RunDir, RunDirError  # noqa: F401
 
 PHASES = ("deposition", "spreading", "relaxation")
 LOG_COLUMNS = ("step", "time_s", "phase", "blade_x_mm", "n_particles", "removed", "kinetic_energy_J",
                "wall_s", "steps_per_s")
-#: files a run writes; ``--force`` removes exactly these
-RUN_FILES = ("config.toml", "log.csv", "checkpoint.h5", "final.h5", "final.vtu", "summary.json", "snapshots")
 #: steps between progress callbacks (and Ctrl-C / checkpoint checks)
 PROGRESS_EVERY_STEPS = 500
 
 
-class RunDirError(RuntimeError):
-    """The run directory's state forbids the requested action (finished run, missing checkpoint)."""
-
-
 class RunInterrupted(KeyboardInterrupt):
-    """Ctrl-C stopped the run after writing a checkpoint; ``checkpoint`` is its path."""
+    """Ctrl-C (SIGINT) or SIGTERM stopped the run after writing a checkpoint.
 
-    def __init__(self, checkpoint: Path):
+    ``checkpoint``: its path; ``signum``: the signal (a command exits with 128 + signum).
+    """
+
+    def __init__(self, checkpoint: Path, signum: int = signal.SIGINT):
         super().__init__(f"interrupted; checkpoint written to {checkpoint}")
         self.checkpoint = checkpoint
+        self.signum = int(signum)
 
 
 @dataclass(frozen=True)
@@ -146,62 +144,34 @@ def build_simulation(cfg: ScenarioConfig, rng: np.random.Generator):
 
 
 class _InterruptFlag:
-    """Turns SIGINT into a flag checked between steps (only from the main thread)."""
+    """Turns SIGINT and SIGTERM (what batch schedulers send before a kill) into a flag checked
+    between steps (only from the main thread); ``signum`` is the signal received."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.raised = False
-        self._previous = None
+        self.signum = signal.SIGINT
+        self._previous: dict = {}
 
     def __enter__(self) -> "_InterruptFlag":
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
+            self._previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
         return self
 
     def _handle(self, signum, frame) -> None:
         self.raised = True
+        self.signum = signum
 
     def __exit__(self, *exc) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-
-
-def check_run_dir(run_dir: Path, resume: bool, force: bool) -> str:
-    """What to do with ``run_dir``: ``"new"``, ``"resume"`` or ``"finished"`` (resume of a finished run).
-
-    Raises RunDirError when a finished run would be overwritten without ``force``, or when
-    an unfinished run would be restarted without ``resume`` or ``force``.
-    """
-    finished = (run_dir / "summary.json").exists()
-    started = any((run_dir / name).exists() for name in RUN_FILES)
-    if force and not resume:
-        return "new"
-    if resume:
-        if finished:
-            return "finished"
-        if not (run_dir / "config.toml").exists():
-            raise RunDirError(f"{run_dir} holds no run to resume (no config.toml)")
-        return "resume"
-    if finished:
-        raise RunDirError(f"{run_dir} holds a finished run; pass --force (force=True) to overwrite it")
-    if started:
-        raise RunDirError(f"{run_dir} holds an unfinished run; continue it with --resume or overwrite it with --force")
-    return "new"
-
-
-def _clear_run_dir(run_dir: Path) -> None:
-    for name in RUN_FILES:
-        path = run_dir / name
-        if path.is_dir():
-            shutil.rmtree(path)
-        elif path.exists():
-            path.unlink()
+        for s, previous in self._previous.items():
+            signal.signal(s, previous)
 
 
 def run_metadata(cfg: ScenarioConfig, radii: np.ndarray | None = None) -> dict:
     """Provenance stored with every output: parameters, seed, version, Bond number with its d_ref."""
     d_ref = cfg.powder.psd.bond_reference_diameter()
-    bo = bond_number(cfg.material.surface_energy_mJ_m2 * 1e-3, d_ref, cfg.material.density_kg_m3,
-                     cfg.material.gravity_m_s2) if cfg.material.gravity_m_s2 > 0 else math.inf
+    bo = cfg.bond_number(reference_diameter_m=d_ref)
     meta = {
         "powderbed_version": __version__,
         "scenario": "spreading",
@@ -226,27 +196,14 @@ class _Log:
         if resume_step is not None and path.exists():
             with path.open(newline="") as f:
                 rows = [r for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
-        with path.open("w", newline="") as f:
+        with disk_errors(path), path.open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=LOG_COLUMNS)
             writer.writeheader()
             writer.writerows(rows)
 
     def append(self, row: dict) -> None:
-        with self.path.open("a", newline="") as f:
+        with disk_errors(self.path), self.path.open("a", newline="") as f:
             csv.DictWriter(f, fieldnames=LOG_COLUMNS).writerow(row)
-
-
-def config_for_run(cfg, run_dir: Path, action: str, runner: str):
-    """The config a run uses: the stored one when resuming (``cfg`` must then be None or equal)."""
-    if action == "resume":
-        stored = load_config(run_dir / "config.toml")
-        if cfg is not None and cfg != stored:
-            raise ConfigError(f"the config differs from the one stored in {run_dir / 'config.toml'}; "
-                              f"resume with that config (or none) or start afresh with --force")
-        cfg = stored
-    if cfg is None:
-        raise ConfigError(f"{runner} needs a config unless it resumes a run")
-    return cfg
 
 
 def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume: bool = False, force: bool = False,
@@ -258,17 +215,18 @@ def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume
     given it must equal the stored one).  ``force=True`` overwrites a finished or unfinished
     run.  ``progress(dict)`` is called every few hundred steps with phase, time_s, end_time_s,
     blade_x_m, n_particles, removed, kinetic_energy_J, steps_per_s and eta_s.
-    Ctrl-C writes a checkpoint and raises :class:`RunInterrupted`.
+    Ctrl-C or SIGTERM writes a checkpoint and raises :class:`RunInterrupted`.
     """
     from powderbed.engine import Simulation
 
-    run_dir = Path(run_dir)
-    action = check_run_dir(run_dir, resume, force)
+    run = RunDir(run_dir, "native")
+    run_dir = run.path
+    action = run.prepare(resume, force)
     if action == "finished":
-        return json.loads((run_dir / "summary.json").read_text())
-    cfg = config_for_run(cfg, run_dir, action, "run_spreading")
+        return run.summary()
+    cfg = run.config_for_run(cfg, action, "run_spreading")
 
-    checkpoint_path = run_dir / "checkpoint.h5"
+    checkpoint_path, = run.checkpoints
     if action == "resume" and checkpoint_path.exists():
         saved = read_checkpoint(checkpoint_path)
         sim = Simulation.from_state(saved["engine"], threads=cfg.numerics.threads)
@@ -279,22 +237,22 @@ def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume
         resume_step = int(sim.step_count)
         metadata = json.loads(saved["metadata"])
     else:
-        if action == "new":
-            _clear_run_dir(run_dir)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "config.toml").write_text(cfg.to_toml())
         rng = np.random.default_rng(cfg.seed)
-        sim, blade = build_simulation(cfg, rng)
+        sim, blade = build_simulation(cfg, rng)  # before anything is written: a config it refuses leaves no run
+        run.start(cfg)
+        run.record(checkpoint_path.name)
         wall_before = 0.0
         resume_step = None
         metadata = run_metadata(cfg, sim.radii)
 
     schedule = Schedule.from_config(cfg, sim.dt)
-    log = _Log(run_dir / "log.csv", resume_step if resume_step is not None else -1)
+    run.record(LOG)
+    log = _Log(run_dir / LOG, resume_step if resume_step is not None else -1)
     series = None
     if schedule.snapshot_every:
-        (run_dir / "snapshots").mkdir(exist_ok=True)
+        run.record_folder(SNAPSHOTS)
         if cfg.output.vtk:
+            run.record(f"{SNAPSHOTS}/particles.pvd")
             from powderbed.io.vtk import ParticleSeries
             series = ParticleSeries(run_dir / "snapshots", "particles")
 
@@ -338,7 +296,7 @@ def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume
         if sim.step_count == 0:
             _log_row(log, sim, schedule, session_start, wall_before, rate)
             if schedule.snapshot_every:
-                _write_snapshot(sim, run_dir, 0, metadata, series)
+                _write_snapshot(sim, run, 0, metadata, series)
             if schedule.deposition_end == 0:
                 start_blade()
         while sim.step_count < schedule.end:
@@ -348,7 +306,7 @@ def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume
                 path = checkpoint()
                 last_checkpoint = time.perf_counter()
                 if interrupt.raised:
-                    raise RunInterrupted(path)
+                    raise RunInterrupted(path, interrupt.signum)
                 continue
             step = sim.step_count
             if step == schedule.deposition_end:
@@ -356,12 +314,12 @@ def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume
             if step % schedule.log_every == 0 or step == schedule.end:
                 _log_row(log, sim, schedule, session_start, wall_before, rate)
             if schedule.snapshot_every and step % schedule.snapshot_every == 0:
-                _write_snapshot(sim, run_dir, step // schedule.snapshot_every, metadata, series)
+                _write_snapshot(sim, run, step // schedule.snapshot_every, metadata, series)
             if progress is not None:
                 progress(status())
 
     wall = wall_before + time.perf_counter() - session_start
-    return _finish(cfg, sim, run_dir, metadata, wall, schedule)
+    return _finish(cfg, sim, run, metadata, wall, schedule)
 
 
 class _Rate:
@@ -395,23 +353,27 @@ def _frame(sim, metadata: dict):
     return frame
 
 
-def _write_snapshot(sim, run_dir: Path, index: int, metadata: dict, series) -> None:
+def _write_snapshot(sim, run: RunDir, index: int, metadata: dict, series) -> None:
     from powderbed.io import write_frame
 
     frame = _frame(sim, metadata)
-    write_frame(frame, run_dir / "snapshots" / f"snapshot_{index:06d}.h5")
+    name = f"{SNAPSHOTS}/snapshot_{index:06d}.h5"
+    run.record(name, *([series.snapshot_path(index).relative_to(run.path).as_posix()] if series is not None else []))
+    write_frame(frame, run.path / name)
     if series is not None:
         series.add(frame, index)
 
 
-def _finish(cfg: ScenarioConfig, sim, run_dir: Path, metadata: dict, wall: float, schedule: Schedule) -> dict:
+def _finish(cfg: ScenarioConfig, sim, run: RunDir, metadata: dict, wall: float, schedule: Schedule) -> dict:
     from powderbed.io import write_frame
 
+    run_dir = run.path
     frame = _frame(sim, metadata)
-    write_frame(frame, run_dir / "final.h5")
+    run.record(FINAL, *([FINAL_VTK] if cfg.output.vtk else []))
+    write_frame(frame, run_dir / FINAL)
     if cfg.output.vtk:
         from powderbed.io.vtk import write as write_vtu
-        write_vtu(frame, run_dir / "final.vtu")
+        write_vtu(frame, run_dir / FINAL_VTK)
     material = cfg.material.to_material()
     r_min = 0.5e-6 * metadata["psd_sample"]["d_min_um"]  # the smallest particle generated, which set dt
     initial = metadata["psd_sample"]["count"]
@@ -434,13 +396,7 @@ def _finish(cfg: ScenarioConfig, sim, run_dir: Path, metadata: dict, wall: float
         "files": {"config": "config.toml", "final": "final.h5", "log": "log.csv",
                   **({"final_vtk": "final.vtu"} if cfg.output.vtk else {})},
     }
-    tmp = run_dir / ".summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, run_dir / "summary.json")
-    checkpoint = run_dir / "checkpoint.h5"
-    if checkpoint.exists():
-        checkpoint.unlink()
-    return summary
+    return run.write_summary(summary)
 
 
 def _particle_steps(log_path: Path) -> float:

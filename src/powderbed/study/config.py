@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from powderbed.materials import GRAVITY, bond_number
+from powderbed.errors import format_validation_error
 
 if TYPE_CHECKING:
     from powderbed.analysis.layer import AnalysisOptions
@@ -56,7 +56,7 @@ class StudyConfigError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class BaseScenario(_Strict):
@@ -237,20 +237,10 @@ def options_dict(options: AnalysisOptions) -> dict:
     return options.model_dump(mode="json")
 
 
-def _format_validation(exc: ValidationError, prefix: str = "") -> str:
-    lines = []
-    for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key (check its spelling; see docs/study.md for the keys)"
-        key = f"{prefix}{loc}" if loc else prefix.rstrip(".")
-        lines.append(f"{key}: {msg}" if key else msg)
-    return "; ".join(lines)
-
-
 def parse_study(text: str, source: str = "<study>") -> StudyConfig:
     """Validate a study TOML text; raises StudyConfigError naming ``source`` and the key."""
+    if not text.strip():
+        raise StudyConfigError(f"{source}: the study file is empty; it needs [base] and [sweep] (see docs/study.md)")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -258,7 +248,7 @@ def parse_study(text: str, source: str = "<study>") -> StudyConfig:
     try:
         return StudyConfig.model_validate(data)
     except ValidationError as exc:
-        raise StudyConfigError(f"{source}: {_format_validation(exc)}") from None
+        raise StudyConfigError(format_validation_error(exc, source, StudyConfig)) from None
 
 
 def quick_study_text() -> str:
@@ -271,48 +261,23 @@ def load_study(path: str | os.PathLike | None) -> StudyPlan:
     if path is None:
         return plan_study(parse_study(quick_study_text(), QUICK_STUDY), quick_study_text(), QUICK_STUDY, Path.cwd())
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise StudyConfigError(f"study file {path} does not exist: give the path of a study TOML (see docs/study.md)")
-    text = path.read_text()
+    if path.is_dir():
+        raise StudyConfigError(f"study file {path} is a directory: give the path of a study TOML (see docs/study.md)")
+    try:
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark is not part of the TOML
+    except UnicodeDecodeError as exc:
+        raise StudyConfigError(f"{path}: not a text file (byte {exc.start} is not UTF-8); a study file is TOML "
+                               "text (see docs/study.md)") from None
+    except OSError as exc:
+        raise StudyConfigError(f"cannot read study file {path}: {exc.strerror or exc}") from None
     return plan_study(parse_study(text, str(path)), text, str(path), path.resolve().parent)
 
 
 def _scenario_reference_diameter(scenario: ScenarioConfig) -> float:
     """Default d_ref: the scenario PSD's choice (powder.psd.bond_reference, number-mean by default) (m)."""
     return scenario.powder.psd.bond_reference_diameter()
-
-
-#: analysis window (0, WINDOW_FRACTION L) and strips of STRIP_FRACTION L: SPEC 3's 0-7 mm window and
-#: SPEC 4's 1 mm strips of the 10 mm reference slice, scaled to the scenario's slice length L
-WINDOW_FRACTION = 0.7
-STRIP_FRACTION = 0.1
-
-
-def scenario_analysis_defaults(scenario: ScenarioConfig) -> dict[str, Any]:
-    """Analysis options that follow from the scenario unless the study sets them (mm, um).
-
-    gap_um: the scenario's tool gap (so h_ref = H); window_x_mm: (0, 0.7 L);
-    strip_length_mm: L / 10. For the reference slice (L = 10 mm) these are the SPEC defaults.
-    """
-    length = scenario.geometry.length_mm
-    return {"gap_um": scenario.geometry.gap_um, "window_x_mm": (0.0, round(WINDOW_FRACTION * length, 9)),
-            "strip_length_mm": round(STRIP_FRACTION * length, 9)}
-
-
-def recorded_analysis_defaults(metadata: dict) -> dict[str, Any]:
-    """``scenario_analysis_defaults`` of the spreading scenario recorded in an output's
-    metadata (``run_metadata``: "scenario" and "config"), {} if the file records none or
-    its config does not validate."""
-    from powderbed.config import ScenarioConfig
-
-    config = metadata.get("config")
-    if metadata.get("scenario") != "spreading" or not isinstance(config, dict):
-        return {}
-    try:
-        scenario = ScenarioConfig.model_validate(config)
-    except ValidationError:
-        return {}
-    return scenario_analysis_defaults(scenario)
 
 
 def _layer_name(gamma_mJ_m2: float, seed: int) -> str:
@@ -328,6 +293,7 @@ def plan_study(study: StudyConfig, source_text: str, source: str, base_dir: Path
         source: the file's name, used in error messages.
         base_dir: directory that a relative ``base.config`` path is taken from.
     """
+    from powderbed.analysis.defaults import scenario_defaults
     from powderbed.analysis.layer import AnalysisOptions
     from powderbed.config import load_config, preset
 
@@ -349,9 +315,10 @@ def plan_study(study: StudyConfig, source_text: str, source: str, base_dir: Path
             raise StudyConfigError(f"{source}: base.overrides: {exc}") from None
 
     try:
-        options = AnalysisOptions(**{**scenario_analysis_defaults(base), **study.analysis})
+        options = AnalysisOptions(**{**scenario_defaults(base), **study.analysis})
     except ValidationError as exc:
-        raise StudyConfigError(f"{source}: {_format_validation(exc, 'analysis.')}") from None
+        raise StudyConfigError(format_validation_error(exc, source, AnalysisOptions,
+                                                       prefix="analysis.")) from None
     except (TypeError, ValueError) as exc:
         raise StudyConfigError(f"{source}: analysis: {exc}") from None
 
@@ -362,7 +329,10 @@ def plan_study(study: StudyConfig, source_text: str, source: str, base_dir: Path
     if sweep.surface_energy_mJ_m2 is not None:
         gammas = list(sweep.surface_energy_mJ_m2)
     else:
-        gammas = [bo * density * d_ref**2 * GRAVITY / 36.0 * 1e3 for bo in sweep.bond_numbers]
+        if not base.material.gravity_m_s2 > 0:
+            raise StudyConfigError(f"{source}: sweep.bond_numbers needs gravity (material.gravity_m_s2 > 0 in the base "
+                                   "scenario): give sweep.surface_energy_mJ_m2 instead")
+        gammas = [base.surface_energy_for_bond_number(bo, d_ref) for bo in sweep.bond_numbers]
     if sweep.seeds is not None:
         seeds = list(sweep.seeds)
     else:
@@ -377,7 +347,7 @@ def plan_study(study: StudyConfig, source_text: str, source: str, base_dir: Path
                 raise StudyConfigError(f"{source}: sweep (gamma = {gamma} mJ/m^2, seed {seed}): {exc}") from None
             layers.append(LayerSpec(
                 name=_layer_name(gamma, seed), gamma_mJ_m2=gamma,
-                bond_number=bond_number(gamma * 1e-3, d_ref, density), seed=seed, scenario=scenario,
+                bond_number=scenario.bond_number(reference_diameter_m=d_ref), seed=seed, scenario=scenario,
                 engine=study.execution.engine,
             ))
     names = [layer.name for layer in layers]

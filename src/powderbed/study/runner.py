@@ -1,13 +1,7 @@
 """Run a study: every layer's spreading and analysis, in parallel worker processes, resumably.
 
-Layout of STUDY_DIR::
-
-    study.json                    the resolved study (layers, d_ref, options, texts) the report reads
-    layers/<name>/                one layer = one run dir of run_spreading or run_spreading_lammps
-                                  (config.toml, final.h5, summary.json, log.csv, ...)
-    layers/<name>/layer.json      the layer's record: config hashes, state, particle count, wall times
-    layers/<name>/analysis/       write_layer_analysis output (metrics.json, strips.csv, distributions.npz)
-    layers.csv, strips.csv, figures/, report.html   the aggregate (see powderbed.study.report)
+The files of STUDY_DIR are named in :mod:`powderbed.study.layout`; each layer is one run
+directory, simulated through :func:`powderbed.backends.run_scenario` on the study's engine.
 
 A layer is *done* when its record says so and its hashes equal those of the
 current study; done layers are skipped. A layer whose simulation finished but
@@ -19,7 +13,6 @@ only re-analysed when just the analysis options changed).
 
 from __future__ import annotations
 
-import json
 import os
 import resource
 import shutil
@@ -39,15 +32,17 @@ from rich.console import Console
 from rich.live import Live
 
 from powderbed import __version__
+from powderbed.errors import interrupt_exit_code
+from powderbed.scenarios.rundir import checkpoint_files
 from powderbed.study.config import LayerSpec, StudyPlan, options_dict
+from powderbed.study.layout import ANALYSIS_DIR, LAYER_RECORD, STUDY_RECORD, read_record  # noqa: F401
+from powderbed.study.layout import layer_dir as _layer_dir
+from powderbed.study.layout import write_record, write_study_json
 from powderbed.study.progress import StudyProgress, format_duration
 
 if TYPE_CHECKING:
     from powderbed.analysis.layer import AnalysisOptions
 
-LAYER_RECORD = "layer.json"
-STUDY_RECORD = "study.json"
-ANALYSIS_DIR = "analysis"
 #: seconds between two progress messages of one layer
 PROGRESS_INTERVAL_S = 0.5
 #: seconds the running layers get to write their checkpoints after Ctrl-C
@@ -55,11 +50,30 @@ INTERRUPT_GRACE_S = 120.0
 
 
 class StudyError(RuntimeError):
-    """A study that cannot start or did not finish; the message says why and what to do."""
+    """A study that cannot start or did not finish; the message says why and what to do.
+
+    ``bad_input``: True when the study was refused before running (a conflict, a core
+    allocation that does not fit), False when layers failed.
+    """
+
+    def __init__(self, message: str, bad_input: bool = True):
+        super().__init__(message)
+        self.bad_input = bad_input
 
 
 class StudyInterrupted(StudyError):
-    """The user interrupted the study; running layers were checkpointed."""
+    """Ctrl-C or SIGTERM interrupted the study; running layers were checkpointed.
+
+    ``signum``: the signal (the command exits with 128 + signum: 130, 143).
+    """
+
+    def __init__(self, message: str, signum: int = signal.SIGINT):
+        super().__init__(message, bad_input=False)
+        self.signum = int(signum)
+
+    @property
+    def exit_code(self) -> int:
+        return interrupt_exit_code(self.signum)
 
 
 def available_cores() -> int:
@@ -86,22 +100,7 @@ def allocate_workers(n_layers: int, cores: int, workers: int | None = None,
 
 
 def layer_dir(study_dir: Path, spec: LayerSpec) -> Path:
-    return Path(study_dir) / "layers" / spec.name
-
-
-def read_record(directory: Path) -> dict | None:
-    """The layer record in ``directory`` or None when there is none."""
-    path = Path(directory) / LAYER_RECORD
-    if not path.is_file():
-        return None
-    return json.loads(path.read_text())
-
-
-def _write_json(path: Path, data: dict) -> None:
-    """Write JSON atomically (a killed process never leaves half a file)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    return _layer_dir(study_dir, spec.name)
 
 
 @dataclass(frozen=True)
@@ -129,14 +128,6 @@ class LayerTask:
     ranks: int | None = None
 
 
-def _checkpoint_files(engine: str) -> tuple[str, ...]:
-    """Files (relative to the run dir) an interrupted run of ``engine`` resumes from."""
-    if engine == "lammps":
-        from powderbed.lammps.deck import RESTART_FILES
-        return RESTART_FILES
-    return ("checkpoint.h5",)
-
-
 def classify_layer(spec: LayerSpec, directory: Path, analysis_hash: str) -> str:
     """State of a layer's directory against the current config.
 
@@ -154,7 +145,7 @@ def classify_layer(spec: LayerSpec, directory: Path, analysis_hash: str) -> str:
         return "done" if record.get("analysis_hash") == analysis_hash else "changed-analysis"
     if status == "simulated":
         return "analyse"
-    resumable = any((directory / name).is_file() for name in _checkpoint_files(spec.engine))
+    resumable = any((directory / name).is_file() for name in checkpoint_files(spec.engine))
     return "resume" if resumable else "restart"
 
 
@@ -174,7 +165,10 @@ def _layer_main(task: LayerTask, queue: Any, parent_pid: int) -> None:
         os._exit(1)
     # Own process group: a terminal Ctrl-C reaches only the study process, which
     # forwards one SIGINT per layer so that each writes its checkpoint exactly once.
+    # A batch scheduler sends SIGTERM to every process of the job: it stops this layer as
+    # Ctrl-C does (the simulation's own handler writes a checkpoint; an analysis just stops).
     os.setpgrp()
+    signal.signal(signal.SIGTERM, _raise_interrupt)
     name = task.spec.name
     try:
         record = _run_layer(task, lambda message: queue.put(("progress", name, message)))
@@ -191,8 +185,8 @@ def _layer_main(task: LayerTask, queue: Any, parent_pid: int) -> None:
 def _run_layer(task: LayerTask, send) -> dict:
     """Simulation then analysis of one layer in its run dir; returns the final layer record."""
     from powderbed.analysis.layer import analyze_layer, write_layer_analysis
+    from powderbed.backends import run_scenario
     from powderbed.io import read_frame
-    from powderbed.scenarios.spreading import run_spreading
 
     spec, directory = task.spec, task.directory
     directory.mkdir(parents=True, exist_ok=True)
@@ -205,7 +199,7 @@ def _run_layer(task: LayerTask, send) -> dict:
     })
     if task.action in ("simulate", "resume"):
         record.update(status="simulating", analysis_hash=None)
-        _write_json(directory / LAYER_RECORD, record)
+        write_record(directory, record)
         last_sent = [0.0]
 
         def progress(message: dict) -> None:
@@ -217,18 +211,14 @@ def _run_layer(task: LayerTask, send) -> dict:
         started = time.monotonic()
         resume, force = task.action == "resume", task.action == "simulate"
         if spec.engine == "lammps":
-            from powderbed.lammps import run_spreading_lammps
-
             record["ranks"] = task.ranks
-            summary = run_spreading_lammps(spec.scenario, directory, ranks=task.ranks, resume=resume, force=force,
-                                           progress=progress)
-        else:
-            summary = run_spreading(spec.scenario, directory, resume=resume, force=force, progress=progress)
+        summary = run_scenario(spec.scenario, directory, engine=spec.engine, ranks=task.ranks or 1, resume=resume,
+                               force=force, progress=progress)
         record.update(status="simulated",
                       simulation_wall_s=float(summary.get("wall_time_s", time.monotonic() - started)),
                       n_particles=int(summary.get("n_particles", -1)),
                       removed_count=int(summary.get("removed_count", -1)))
-        _write_json(directory / LAYER_RECORD, record)
+        write_record(directory, record)
 
     send({"state": "analysing", "phase": "analysis", "eta_s": None})
     started = time.monotonic()
@@ -241,7 +231,7 @@ def _run_layer(task: LayerTask, send) -> dict:
     record.update(status="done", analysis_hash=task.analysis_hash, analysis_wall_s=time.monotonic() - started,
                   n_particles=int(frame.radii.shape[0]), finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                   worker_cpu_s=_cpu_seconds())
-    _write_json(directory / LAYER_RECORD, record)
+    write_record(directory, record)
     return record
 
 
@@ -270,7 +260,7 @@ def write_study_record(plan: StudyPlan, study_dir: Path, ranks: int | None = Non
         "layers": [{"name": s.name, "gamma_mJ_m2": s.gamma_mJ_m2, "bond_number": s.bond_number, "seed": s.seed}
                    for s in plan.layers],
     }
-    _write_json(Path(study_dir) / STUDY_RECORD, data)
+    write_study_json(study_dir, data)
 
 
 def prepare_tasks(plan: StudyPlan, study_dir: Path, force: bool, threads: int,
@@ -296,7 +286,7 @@ def prepare_tasks(plan: StudyPlan, study_dir: Path, force: bool, threads: int,
             if state == "changed-analysis":
                 action = "analyse"
             else:
-                shutil.rmtree(directory)
+                _remove_layer_results(directory)
                 action = "simulate"
         else:
             action = {"new": "simulate", "restart": "simulate", "resume": "resume", "analyse": "analyse"}[state]
@@ -307,6 +297,23 @@ def prepare_tasks(plan: StudyPlan, study_dir: Path, force: bool, threads: int,
             f"{study_dir} holds results made with a different configuration for: {', '.join(conflicts)}. "
             "Nothing was run. Rerun with --force to recompute those layers, or choose a new output directory.")
     return tasks, done
+
+
+def _remove_layer_results(directory: Path) -> None:
+    """What a study made in a layer directory: its run (by the run's manifest), record, analysis and error file.
+
+    Anything else in the directory (a user's own file, a directory no study made) stays.
+    """
+    from powderbed.scenarios.rundir import RunDir
+
+    record = read_record(directory) or {}
+    run = RunDir(directory, record.get("engine", "native"))
+    if run.is_started():
+        run.clear()
+    if record:
+        shutil.rmtree(directory / ANALYSIS_DIR, ignore_errors=True)
+        for name in (LAYER_RECORD, "error.txt"):
+            (directory / name).unlink(missing_ok=True)
 
 
 _CONFLICT_TEXT = {
@@ -405,7 +412,13 @@ def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, consol
     pending = deque(sorted(tasks, key=lambda task: -task.spec.gamma_mJ_m2))
     running: dict[str, mp.process.BaseProcess] = {}
     outcomes: dict[str, tuple[str, Any]] = {}
-    previous_sigterm = signal.signal(signal.SIGTERM, _raise_interrupt)
+    received = [signal.SIGINT]
+
+    def on_sigterm(signum: int, frame: Any) -> None:
+        received[0] = signum
+        raise KeyboardInterrupt
+
+    previous_sigterm = signal.signal(signal.SIGTERM, on_sigterm)
 
     def handle(kind: str, name: str, payload: Any) -> None:
         if kind == "progress":
@@ -469,7 +482,8 @@ def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, consol
                     if name not in outcomes:
                         view.finish(name, "interrupted")
                 raise StudyInterrupted(
-                    "study interrupted: running layers wrote a checkpoint; rerun the same command to resume") from None
+                    "study interrupted: running layers wrote a checkpoint; rerun the same command to resume",
+                    received[0]) from None
     finally:
         console.print()
         signal.signal(signal.SIGTERM, previous_sigterm)
@@ -478,7 +492,8 @@ def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, consol
     if failed:
         lines = "; ".join(f"{name}: {message}" for name, message in failed.items())
         raise StudyError(f"{len(failed)} layer(s) did not finish ({lines}). Tracebacks are in "
-                         "layers/<name>/error.txt; finished layers are kept, rerun to retry the others.")
+                         "layers/<name>/error.txt; finished layers are kept, rerun to retry the others.",
+                         bad_input=False)
 
 
 _ACTION_TEXT = {"simulate": "simulation started", "resume": "simulation resumed from its checkpoint",

@@ -8,6 +8,7 @@ without running anything.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -16,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from powderbed.study.runner import ANALYSIS_DIR, STUDY_RECORD, read_record
+from powderbed.atomic import write_text
+from powderbed.study.layout import ANALYSIS_DIR, LAYERS_DIR, STUDY_RECORD, read_record
 
 LAYERS_TABLE = "layers.csv"
 STRIPS_TABLE = "strips.csv"
@@ -24,6 +26,8 @@ STRIPS_TABLE = "strips.csv"
 
 class ResultsError(RuntimeError):
     """STUDY_DIR lacks the results a report needs; the message says which and how to get them."""
+
+    bad_input = True
 
 
 @dataclass
@@ -118,7 +122,7 @@ def load_results(study_dir: str | Path) -> StudyResults:
     study = json.loads(record_path.read_text())
     layers, missing = [], []
     for entry in study["layers"]:
-        directory = study_dir / "layers" / entry["name"]
+        directory = study_dir / LAYERS_DIR / entry["name"]
         record = read_record(directory)
         analysis = directory / ANALYSIS_DIR
         if record is None or record.get("status") != "done" or not (analysis / "metrics.json").is_file():
@@ -187,12 +191,11 @@ def strip_rows(results: StudyResults) -> list[dict]:
 
 
 def _write_csv(rows: list[dict], path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]) if rows else ["layer"])
-        writer.writeheader()
-        writer.writerows(rows)
-    tmp.replace(path)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]) if rows else ["layer"])
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text(path, buffer.getvalue())
 
 
 def write_tables(results: StudyResults, study_dir: str | Path) -> tuple[Path, Path]:
