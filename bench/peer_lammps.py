@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from powderbed.lammps.datafile import write_sphere_data
-from powderbed.lammps.model import granular_model, median_radius
+from powderbed.lammps.model import (DAMPING_TOLERANCE, RadiusClasses, pair_coeff_commands, pair_style_command,
+                                    radius_classes, wall_fix_commands, wall_group_commands, wall_vdw_commands)
 from powderbed.lammps.runtime import run_lammps
 from powderbed.materials import GRAVITY, Material
 
@@ -31,11 +32,13 @@ BENCH_SURFACE_ENERGY = 1e-4
 NEIGHBOUR_SKIN = 5e-6
 
 
-def bed_deck(data_file: str, material: Material, calibration_radius: float, dt: float, steps: int,
+def bed_deck(data_file: str, material: Material, classes: RadiusClasses, dt: float, steps: int,
              cohesive: bool) -> str:
-    """The LAMMPS input deck of the settled-bed benchmark (units si)."""
-    pair_model = granular_model(material, calibration_radius, wall=False, cohesive=cohesive)
-    wall_model = granular_model(material, calibration_radius, wall=True, cohesive=cohesive)
+    """The LAMMPS input deck of the settled-bed benchmark (units si), with the spreading deck's contact commands."""
+    contact = "\n".join([pair_style_command(material, classes), *wall_group_commands(classes),
+                         *pair_coeff_commands(material, classes, cohesive),
+                         *wall_fix_commands(material, classes, "floor", "wall/gran", "zplane 0 NULL", cohesive),
+                         *wall_vdw_commands(material, floor=cohesive, blade=None)])
     return f"""# powderbed settled-bed benchmark (peer run)
 units si
 atom_style sphere
@@ -44,11 +47,9 @@ comm_modify vel yes
 read_data {data_file}
 neighbor {NEIGHBOUR_SKIN:.10g} bin
 neigh_modify delay 0 every 1 check yes
-pair_style granular
-pair_coeff * * {pair_model}
+{contact}
 fix integrate all nve/sphere
 fix gravity all gravity {GRAVITY:.10g} vector 0 0 -1
-fix floor all wall/gran granular {wall_model} zplane 0 NULL
 timestep {dt:.10g}
 compute contacts all contact/atom
 compute contact_sum all reduce sum c_contacts
@@ -60,17 +61,19 @@ run {steps}
 
 
 def run_lammps_bed(positions: np.ndarray, radii: np.ndarray, box_lo, box_hi, material: Material, dt: float,
-                   steps: int, cohesive: bool, ranks: int = 1) -> dict:
+                   steps: int, cohesive: bool, ranks: int = 1, damping_tolerance: float = DAMPING_TOLERANCE) -> dict:
     """Run the settled bed in LAMMPS on `ranks` MPI ranks and time the run loop only.
 
     Args:
         positions: (N, 3) centres (m); radii: (N,) (m); box_lo, box_hi: (3,) box (m), periodic in x, y.
         material: contact parameters; for `cohesive` without a surface energy, gamma = 0.1 mJ/m^2.
         dt: time step (s); steps: number of steps; ranks: MPI ranks.
+        damping_tolerance: of the radius classes (powderbed.lammps.model.radius_classes); inf gives one type.
 
     Returns:
         {"engine", "n", "steps", "wall_s", "particle_steps_per_s", "contacts_per_particle",
-         "ranks", "threads" (cores used = ranks, one OpenMP thread each), "version", "cohesive"}.
+         "ranks", "threads" (cores used = ranks, one OpenMP thread each), "version", "cohesive",
+         "types", "wall_groups"}.
         contacts_per_particle is the mean number of particle-particle contacts per particle
         (LAMMPS compute contact/atom) at the end of the run.
     """
@@ -84,8 +87,10 @@ def run_lammps_bed(positions: np.ndarray, radii: np.ndarray, box_lo, box_hi, mat
     hi[2] = max(hi[2], float(np.max(positions[:, 2] + radii)))
     with tempfile.TemporaryDirectory(prefix="powderbed-lammps-bed-") as tmp:
         work = Path(tmp)
-        write_sphere_data(work / "bed.data", positions, radii, material.density, lo, hi)
-        (work / "in.bed").write_text(bed_deck("bed.data", material, median_radius(radii), dt, steps, cohesive))
+        classes = radius_classes(material, float(radii.min()), float(radii.max()), tolerance=damping_tolerance)
+        write_sphere_data(work / "bed.data", positions, radii, material.density, lo, hi,
+                          types=classes.type_of(radii), n_types=classes.n)
+        (work / "in.bed").write_text(bed_deck("bed.data", material, classes, dt, steps, cohesive))
         thermo_rows: list[list[str]] = []
 
         def keep_thermo(line: str) -> None:
@@ -109,6 +114,8 @@ def run_lammps_bed(positions: np.ndarray, radii: np.ndarray, box_lo, box_hi, mat
         "threads": ranks,
         "cohesive": cohesive,
         "version": result.version,
+        "types": classes.n,
+        "wall_groups": len(classes.wall_groups),
     }
 
 
@@ -132,10 +139,13 @@ def main() -> None:
     parser.add_argument("--ranks", type=int, default=1, help="MPI ranks")
     parser.add_argument("--cohesion", action=argparse.BooleanOptionalAction, default=False,
                         help="jkr with gamma = 0.1 mJ/m^2 instead of hertz/material")
+    parser.add_argument("--damping-tolerance", type=float, default=DAMPING_TOLERANCE,
+                        help="restitution tolerance of the radius classes (inf: one atom type)")
     args = parser.parse_args()
     bed = load_bed(args.bed)
     print(json.dumps(run_lammps_bed(bed["positions"], bed["radii"], bed["box_lo"], bed["box_hi"], Material(),
-                                    args.dt, args.steps, args.cohesion, ranks=args.ranks)))
+                                    args.dt, args.steps, args.cohesion, ranks=args.ranks,
+                                    damping_tolerance=args.damping_tolerance)))
 
 
 if __name__ == "__main__":

@@ -104,6 +104,27 @@ def test_outputs_record_parameters_and_throughput(tiny_run):
     assert summary["particle_steps_per_s"] > 0 and summary["steps"] == round(0.035 / summary["dt_s"])
 
 
+def test_mass_balance_of_every_log_row_and_the_summary_adds_up_to_the_powder_generated(tiny_run):
+    from powderbed.scenarios.mass_balance import CATEGORIES
+
+    cfg, run_dir, summary = tiny_run
+    n0, v0 = summary["n_particles_initial"], summary["psd_sample"]["solid_volume_mm3"]
+    rows = _log(run_dir)
+    for row in rows:
+        assert sum(int(row[f"{c}_count"]) for c in CATEGORIES) == n0
+        assert sum(float(row[f"{c}_volume_mm3"]) for c in CATEGORIES) == pytest.approx(v0, rel=1e-9)
+        held = int(row["layer_count"]) + int(row["under_blade_count"]) + int(row["heap_count"])
+        assert held <= int(row["n_particles"])  # the engine may still hold particles beyond a bound
+    # at the start everything is heap; the blade then leaves a layer and pushes the surplus past x = L
+    assert int(rows[0]["heap_count"]) == n0
+    balance = summary["mass_balance"]
+    assert balance["total"]["count"] == n0 and balance["total"]["volume_mm3"] == pytest.approx(v0, rel=1e-9)
+    assert balance["layer"]["count"] > 0 and balance["removed_x_max"]["count"] > 0
+    assert balance["removed_x_min"]["count"] + balance["removed_x_max"]["count"] + \
+        balance["removed_z_min"]["count"] + balance["removed_other"]["count"] >= summary["removed_count"]
+    assert {c: balance[c]["count"] for c in CATEGORIES} == {c: int(rows[-1][f"{c}_count"]) for c in CATEGORIES}
+
+
 def test_a_finished_run_is_never_overwritten_without_force(tiny_run):
     cfg, run_dir, _ = tiny_run
     before = (run_dir / "final.h5").read_bytes()

@@ -94,6 +94,34 @@ def find_runtime() -> LammpsRuntime:
     return LammpsRuntime(executable=executable, mpiexec=launcher, mpi_lib_dir=library.parent)
 
 
+@lru_cache(maxsize=4)
+def installed_packages(runtime: LammpsRuntime) -> frozenset[str]:
+    """The packages of the LAMMPS executable (its `-h` "Installed packages" list)."""
+    completed = subprocess.run([str(runtime.executable), "-h"], capture_output=True, text=True,
+                               env=runtime.environment(), check=False)
+    lines = completed.stdout.splitlines()
+    try:
+        start = lines.index("Installed packages:") + 1
+    except ValueError:
+        return frozenset()
+    names: set[str] = set()
+    for line in lines[start + 1:]:
+        if not line.strip():
+            break
+        names.update(line.split())
+    return frozenset(names)
+
+
+def require_packages(packages, runtime: LammpsRuntime | None = None) -> None:
+    """Raise LammpsNotAvailable naming each of `packages` the LAMMPS executable lacks."""
+    runtime = runtime or find_runtime()
+    missing = sorted(set(packages) - installed_packages(runtime))
+    if missing:
+        raise LammpsNotAvailable(f"the LAMMPS executable {runtime.executable} lacks the package(s) "
+                                 f"{', '.join(missing)} the deck needs: build LAMMPS with "
+                                 f"{' '.join(f'-D PKG_{name}=on' for name in missing)}, or {INSTALL_HINT}")
+
+
 @dataclass
 class LammpsResult:
     """What a LAMMPS run reported on its screen or in its log.

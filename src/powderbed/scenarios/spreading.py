@@ -35,11 +35,12 @@ from powderbed.config import ScenarioConfig
 from powderbed.psd import sample_solid_volume, summarize
 from powderbed.scenarios.checkpoint import read_checkpoint, write_checkpoint
 from powderbed.scenarios.generation import place_without_overlap
+from powderbed.scenarios.mass_balance import LOG_COLUMNS as BALANCE_COLUMNS, mass_balance
 from powderbed.scenarios.rundir import FINAL, FINAL_VTK, LOG, SNAPSHOTS, RunDir, RunDirError  # noqa: F401
 
 PHASES = ("deposition", "spreading", "relaxation")
 LOG_COLUMNS = ("step", "time_s", "phase", "blade_x_mm", "n_particles", "removed", "kinetic_energy_J",
-               "wall_s", "steps_per_s")
+               "wall_s", "steps_per_s") + BALANCE_COLUMNS
 #: steps between progress callbacks (and Ctrl-C / checkpoint checks)
 PROGRESS_EVERY_STEPS = 500
 
@@ -139,8 +140,21 @@ def build_simulation(cfg: ScenarioConfig, rng: np.random.Generator):
                                    thickness=g.blade_thickness_mm * 1e-3, velocity=0.0, cohesion=g.blade_cohesion))
     # the substrate spans [0, L]: powder that leaves it at either end (behind the blade through the gap
     # during deposition, or past x = L) falls off and is removed
-    sim.set_removal(x_min=0.0, x_max=g.length_mm * 1e-3, z_min=-2.0 * float(radii.max()))
+    lo, hi = removal_bounds(cfg, float(radii.max()))
+    sim.set_removal(x_min=lo[0], x_max=hi[0], z_min=lo[2])
     return sim, blade
+
+
+def removal_bounds(cfg: ScenarioConfig, r_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) removal bounds (m) of the scenario: x in [0, L], z above -2 R_max of the initial powder."""
+    return (np.array([0.0, -np.inf, -2.0 * r_max]),
+            np.array([cfg.geometry.length_mm * 1e-3, np.inf, np.inf]))
+
+
+def powder_balance(sim, blade: int, bounds: tuple[np.ndarray, np.ndarray]):
+    """The :class:`~powderbed.scenarios.mass_balance.MassBalance` of the engine's current state."""
+    wall = sim.walls[blade]
+    return mass_balance(sim.positions, sim.radii, wall.x_front, wall.thickness, *bounds, sim.removed_by_bound)
 
 
 class _InterruptFlag:
@@ -246,6 +260,7 @@ def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume
         metadata = run_metadata(cfg, sim.radii)
 
     schedule = Schedule.from_config(cfg, sim.dt)
+    bounds = removal_bounds(cfg, 0.5e-6 * metadata["psd_sample"]["d_max_um"])
     run.record(LOG)
     log = _Log(run_dir / LOG, resume_step if resume_step is not None else -1)
     series = None
@@ -294,7 +309,7 @@ def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume
                 sim.set_surface_energy(gamma)
 
         if sim.step_count == 0:
-            _log_row(log, sim, schedule, session_start, wall_before, rate)
+            _log_row(log, sim, schedule, session_start, wall_before, rate, powder_balance(sim, blade, bounds))
             if schedule.snapshot_every:
                 _write_snapshot(sim, run, 0, metadata, series)
             if schedule.deposition_end == 0:
@@ -312,14 +327,14 @@ def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume
             if step == schedule.deposition_end:
                 start_blade()
             if step % schedule.log_every == 0 or step == schedule.end:
-                _log_row(log, sim, schedule, session_start, wall_before, rate)
+                _log_row(log, sim, schedule, session_start, wall_before, rate, powder_balance(sim, blade, bounds))
             if schedule.snapshot_every and step % schedule.snapshot_every == 0:
                 _write_snapshot(sim, run, step // schedule.snapshot_every, metadata, series)
             if progress is not None:
                 progress(status())
 
     wall = wall_before + time.perf_counter() - session_start
-    return _finish(cfg, sim, run, metadata, wall, schedule)
+    return _finish(cfg, sim, run, metadata, wall, schedule, powder_balance(sim, blade, bounds))
 
 
 class _Rate:
@@ -336,13 +351,15 @@ class _Rate:
         return self.value
 
 
-def _log_row(log: _Log, sim, schedule: Schedule, session_start: float, wall_before: float, rate: _Rate):
+def _log_row(log: _Log, sim, schedule: Schedule, session_start: float, wall_before: float, rate: _Rate,
+             balance) -> None:
     log.append({
         "step": sim.step_count, "time_s": repr(sim.step_count * sim.dt), "phase": schedule.phase(sim.step_count),
         "blade_x_mm": repr(schedule.blade_x(sim.step_count) * 1e3), "n_particles": sim.n_particles,
         "removed": sim.removed_count, "kinetic_energy_J": repr(sim.kinetic_energy()),
         "wall_s": f"{wall_before + time.perf_counter() - session_start:.3f}",
         "steps_per_s": f"{rate.update(sim.step_count):.1f}",
+        **balance.log_fields(),
     })
 
 
@@ -364,7 +381,8 @@ def _write_snapshot(sim, run: RunDir, index: int, metadata: dict, series) -> Non
         series.add(frame, index)
 
 
-def _finish(cfg: ScenarioConfig, sim, run: RunDir, metadata: dict, wall: float, schedule: Schedule) -> dict:
+def _finish(cfg: ScenarioConfig, sim, run: RunDir, metadata: dict, wall: float, schedule: Schedule,
+            balance) -> dict:
     from powderbed.io import write_frame
 
     run_dir = run.path
@@ -390,6 +408,7 @@ def _finish(cfg: ScenarioConfig, sim, run: RunDir, metadata: dict, wall: float, 
         "dt_over_hertz_contact_time": sim.dt / material.hertz_contact_time(
             r_min, r_min, cfg.phases.blade_velocity_mm_s * 1e-3),
         "blade_x_final_mm": schedule.blade_x(sim.step_count) * 1e3,
+        "mass_balance": balance.to_dict(),
         "threads": sim.threads,
         **{k: metadata[k] for k in ("seed", "bond_number", "bond_reference_diameter_um", "bond_reference",
                                     "powderbed_version", "psd_sample")},
