@@ -105,7 +105,12 @@ def test_global_metrics_and_distributions_are_consistent(result):
     assert np.all(d["union_area_m2"] <= d["disc_area_sum_m2"] * (1 + 1e-12))
     assert np.abs(d["Q_prime_k"]).sum() < np.abs(d["Q_k"]).sum()
     assert len(result.strip_metrics) == 3
-    assert sum(s["V_solid_mm3"] for s in result.strip_metrics) == pytest.approx(g["V_solid_mm3"], rel=1e-12)
+    # the gap boxes of the strips tile the window's gap box (the mean-height boxes differ in height)
+    def gap_solid(m, x0, x1):
+        return m["phi_gap"] * (x1 - x0) * 0.3 * result.options.gap_um * 1e-3
+    assert sum(gap_solid(s, s["x0_mm"], s["x1_mm"]) for s in result.strip_metrics) == pytest.approx(
+        gap_solid(g, *result.options.window_x_mm), rel=1e-12)
+    assert result.options.h_ref == "mean" and g["phi"] == g["phi_mean"]
 
 
 def test_written_files_hold_the_parameters_and_the_results(result, tmp_path):

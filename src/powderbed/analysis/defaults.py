@@ -2,7 +2,7 @@
 
 A study and ``powderbed analyze`` analyse a run the same way: the window (0, 0.7 L) and strips
 of L / 10 for the run's slice length L (SPEC 3's 0-7 mm window and SPEC 4's 1 mm strips of the
-10 mm reference slice, scaled), and h_ref at the run's tool gap.  For a file that records no
+10 mm reference slice, scaled), and the run's tool gap (phi_gap).  For a file that records no
 spreading run the SPEC defaults apply (0-7 mm, 1 mm strips, gap 100 um).
 """
 

@@ -29,6 +29,7 @@ from powderbed import __version__
 from powderbed.atomic import write_bytes, write_text
 from powderbed.analysis.anisotropy import anisotropy, distribution_statistics, histogram_pdf
 from powderbed.analysis.density import solid_volume_in_box
+from powderbed.analysis.profile import filled_fraction
 from powderbed.analysis.dirichlet import (cell_mean_heights, cotangent_energies, exponential_rate_fit,
                                           exponential_rate_mle)
 from powderbed.analysis.roughness import EXTRA_ISO_PARAMETERS, extra_iso_parameters, height_histogram, height_parameters
@@ -57,11 +58,16 @@ class AnalysisOptions(BaseModel):
     window_x_mm: tuple[float, float] = Field((0.0, 7.0), description="analysis window along x (mm), full width in y")
     strip_length_mm: float = Field(1.0, gt=0, description="strip length along x (mm); the last strip may be shorter")
     grid_um: float = Field(1.0, gt=0, description="height-map grid spacing (um), adjusted to fit whole cells")
-    h_ref: Literal["gap", "mean", "max"] = Field("gap", description="top of the packing box: the tool gap, "
-                                                 "or the mean or maximum surface height of each region")
+    h_ref: Literal["mean", "gap", "max"] = Field("mean", description="top of the packing box of phi: the mean "
+                                                 "surface height of each region (SPEC 4.1), the tool gap, or "
+                                                 "the maximum surface height; phi_mean and phi_gap are always "
+                                                 "computed too")
     gap_um: float = Field(100.0, gt=0, description="tool gap H (um), the packing-box height for h_ref='gap'")
     substrate_z_um: float = Field(0.0, description="substrate height (um); heights and boxes start there")
     margin_um: float = Field(200.0, ge=0, description="band outside the window in x whose particles are tessellated")
+    fill_bin_um: float = Field(100.0, gt=0, description="bin length along x of the window-filling diagnostic (um)")
+    fill_min_coverage: float = Field(0.1, gt=0, le=1, description="covered share of a bin's grid points from "
+                                     "which the bin counts as holding a layer (window_fill)")
     height_bin_um: float = Field(1.0, gt=0, description="bin width of the z_s histogram (um)")
     height_max_um: float = Field(300.0, gt=0, description="upper end of the z_s histogram (um)")
     qk_pdf_range: tuple[float, float] = Field((-5.0, 5.0), description="range of the Q_k and Q'_k PDF bins")
@@ -209,15 +215,22 @@ def _region_metrics(f: _LayerFields, x_from: float, x_to: float, opts: AnalysisO
     metrics = _roughness_metrics(z, heights.dx, heights.dy, opts)
 
     substrate = opts.substrate_z_um * UM
-    h_ref = {"gap": opts.gap_um * UM, "mean": float(z.mean()), "max": float(z.max())}[opts.h_ref]
-    if h_ref > 0:
+
+    def box(h_ref: float) -> tuple[float, float]:
+        """(V_solid, phi) of the region's box of height h_ref."""
+        if not h_ref > 0:  # a bare region with h_ref = mean or max surface height: no box to fill
+            return 0.0, float("nan")
         lo = (x_from, y_lo, substrate)
         hi = (x_to, y_lo + period, substrate + h_ref)
         v_solid = solid_volume_in_box(positions, radii, lo, hi, period_y=period)
-        phi = v_solid / ((x_to - x_from) * period * h_ref)
-    else:  # a bare region with h_ref = mean or max surface height: no box to fill
-        v_solid, phi = 0.0, float("nan")
-    metrics.update({"phi": phi, "h_ref_um": h_ref / UM, "V_solid_mm3": v_solid / MM**3})
+        return v_solid, v_solid / ((x_to - x_from) * period * h_ref)
+
+    heights_ref = {"gap": opts.gap_um * UM, "mean": float(z.mean()), "max": float(z.max())}
+    boxes = {key: box(h) for key, h in heights_ref.items() if key in ("mean", "gap", opts.h_ref)}
+    v_solid, phi = boxes[opts.h_ref]
+    metrics.update({"phi": phi, "h_ref_um": heights_ref[opts.h_ref] / UM, "V_solid_mm3": v_solid / MM**3,
+                    "phi_mean": boxes["mean"][1], "phi_gap": boxes["gap"][1],
+                    "window_fill": filled_fraction(z, heights.dx, opts.fill_bin_um * UM, opts.fill_min_coverage)})
 
     sites_x = tess.sites[:, 0]
     in_region = (sites_x >= x_from) & (sites_x <= x_to)

@@ -33,10 +33,11 @@ def _options_error(exc: ValidationError) -> str:
 @click.option("--strip-length-mm", type=float, default=None,
               help="Strip length along x (mm) [default: L / 10 of the recorded spreading run, else 1].")
 @click.option("--grid-um", type=float, default=1.0, show_default=True, help="Height-map grid spacing (um).")
-@click.option("--h-ref", type=click.Choice(["gap", "mean", "max"]), default="gap", show_default=True,
-              help="Top of the packing boxes: the tool gap, or each region's mean or maximum surface height.")
+@click.option("--h-ref", type=click.Choice(["mean", "gap", "max"]), default="mean", show_default=True,
+              help="Top of the packing boxes of phi: each region's mean surface height (SPEC 4.1), the tool gap, "
+                   "or the maximum surface height (phi_mean and phi_gap are always reported too).")
 @click.option("--gap-um", type=float, default=None,
-              help="Tool gap H (um) for --h-ref gap [default: the gap_um the file records, else 100].")
+              help="Tool gap H (um) of phi_gap and --h-ref gap [default: the gap_um the file records, else 100].")
 @click.option("--margin-um", type=float, default=200.0, show_default=True,
               help="Band outside the window in x whose particles are tessellated (um).")
 @click.option("--substrate-z-um", type=float, default=0.0, show_default=True, help="Substrate height (um).")
@@ -57,6 +58,7 @@ def analyze(input_path, out_dir, file_format, units, box, window_x_mm, strip_len
     """
     from powderbed.analysis.defaults import options_for
     from powderbed.analysis.layer import analyze_layer, write_layer_analysis
+    from powderbed.analysis.profile import WINDOW_FILL_WARNING
     from powderbed.errors import reported_errors
     from powderbed.io import Box, read_frame
     from powderbed.io.units import length_scale
@@ -93,8 +95,13 @@ def analyze(input_path, out_dir, file_format, units, box, window_x_mm, strip_len
     g = res.global_metrics
     click.echo(f"{input_path}: {g['n_particles']} particles, {g['n_triangles']} triangles in x = "
                f"{opts.window_x_mm[0]:g}-{opts.window_x_mm[1]:g} mm")
-    click.echo(f"  phi = {g['phi']:.4f} (h_ref {g['h_ref_um']:.1f} um), Sa = {g['Sa']:.2f} um, "
+    click.echo(f"  phi = {g['phi']:.4f} (h_ref {opts.h_ref}, {g['h_ref_um']:.1f} um; phi_mean = {g['phi_mean']:.4f}, "
+               f"phi_gap = {g['phi_gap']:.4f}), Sa = {g['Sa']:.2f} um, "
                f"Sq = {g['Sq']:.2f} um, Ssk = {g['Ssk']:.3f}, Sku = {g['Sku']:.3f}")
+    if g["window_fill"] < WINDOW_FILL_WARNING:
+        click.echo(f"  warning: the layer fills only {g['window_fill']:.0%} of the window (bins of "
+                   f"{opts.fill_bin_um:g} um with under {opts.fill_min_coverage:.0%} covered substrate are bare): "
+                   "the window statistics mix layer and bare substrate")
     click.echo(f"  Q_k std = {g['Qk_std']:.3f}, skew = {g['Qk_skew']:.3f}; E_Lambda = {g['E_Lambda']:.1f}, "
                f"lambda_ml = {g['lambda_ml']:.3f}")
     click.echo(f"results in {out_dir}/ ({', '.join(sorted(written))})")
