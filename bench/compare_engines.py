@@ -1,13 +1,17 @@
 """The same spreading scenario on powderbed's engine and on LAMMPS: layer metrics side by side.
 
-Runs a preset (default `quick`) at gamma = 0 with the native engine and with LAMMPS (on each
-of --ranks), analyses both final layers with the same AnalysisOptions and prints packing
-fraction phi, S_a and S_q of both, plus the wall time of every run (the LAMMPS scaling).
+Runs a preset (default `quick`) at each --gamma (default 0) and --seed (default the preset's)
+with the native engine and with LAMMPS (on each of --ranks), analyses every final layer with the
+same AnalysisOptions and prints the packing fraction phi under the mean surface and under the
+gap, S_a, S_q, S_sk, S_ku, the std of Q_k and Lambda_mean, plus the wall time of every run (the
+LAMMPS scaling); with several seeds, a table of each engine's mean and seed-to-seed std per gamma
+(issue 16: agreement within the seed-to-seed scatter).
 
-    python bench/compare_engines.py [--preset quick] [--ranks 1 2] [-o runs/compare] [--reuse]
+    python bench/compare_engines.py [--preset quick] [--ranks 1 2] [--gamma 0 0.5] [--seed 1 2]
+                                    [-o runs/compare] [--reuse]
 
 The analysis window is the first 70 % of the substrate, as 0-7 mm of the 10 mm reference,
-cut into 7 strips. One JSON line per engine run, then a table.
+cut into 7 strips. One JSON line per engine run, then the tables.
 """
 
 from __future__ import annotations
@@ -16,19 +20,30 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
+
 from powderbed.analysis.layer import AnalysisOptions, analyze_layer
 from powderbed.config import load_config
 from powderbed.io import read_frame
 from powderbed.lammps import run_spreading_lammps
 from powderbed.scenarios.spreading import run_spreading
 
-METRICS = ("phi", "Sa", "Sq")
+METRICS = ("phi_mean", "phi_gap", "Sa", "Sq", "Ssk", "Sku", "Qk_std", "Lambda_mean")
 
 
-def analysis_options(cfg) -> AnalysisOptions:
-    """Window [0, 0.7 L] in 7 strips, packing box up to the tool gap."""
+def analysis_options(cfg, h_ref: str = "gap") -> AnalysisOptions:
+    """Window [0, 0.7 L] in 7 strips, packing box up to `h_ref` (gap or mean surface height)."""
     window = 0.7 * cfg.geometry.length_mm
-    return AnalysisOptions(window_x_mm=(0.0, window), strip_length_mm=window / 7, gap_um=cfg.geometry.gap_um)
+    return AnalysisOptions(window_x_mm=(0.0, window), strip_length_mm=window / 7, gap_um=cfg.geometry.gap_um,
+                           h_ref=h_ref)
+
+
+def layer_metrics(frame, cfg) -> dict:
+    """METRICS of a final layer: the mean-surface analysis, plus phi under the gap."""
+    metrics = analyze_layer(frame, analysis_options(cfg, "mean")).global_metrics
+    gap = analyze_layer(frame, analysis_options(cfg, "gap")).global_metrics
+    return {**{name: metrics[name] for name in METRICS if name in metrics},
+            "phi_mean": metrics["phi"], "phi_gap": gap["phi"]}
 
 
 def run_case(engine: str, cfg, run_dir: Path, ranks: int, reuse: bool) -> dict:
@@ -40,9 +55,10 @@ def run_case(engine: str, cfg, run_dir: Path, ranks: int, reuse: bool) -> dict:
         summary = run_spreading_lammps(cfg, run_dir, ranks=ranks, force=True)
     else:
         summary = run_spreading(cfg, run_dir, force=True)
-    metrics = analyze_layer(read_frame(run_dir / "final.h5"), analysis_options(cfg)).global_metrics
+    metrics = layer_metrics(read_frame(run_dir / "final.h5"), cfg)
     return {
-        "engine": engine, "ranks_or_threads": summary.get("ranks", summary.get("threads")),
+        "engine": engine, "gamma_mJ_m2": cfg.material.surface_energy_mJ_m2, "seed": cfg.seed,
+        "ranks_or_threads": summary.get("ranks", summary.get("threads")),
         "n_particles": summary["n_particles"], "removed": summary["removed_count"],
         "wall_s": summary["wall_time_s"], "particle_steps_per_s": summary["particle_steps_per_s"],
         **{name: metrics[name] for name in METRICS}, "run_dir": str(run_dir), "reused": finished,
@@ -56,19 +72,40 @@ def main() -> None:
     parser.add_argument("-o", "--output", type=Path, default=Path("runs/compare_engines"), help="parent of the run dirs")
     parser.add_argument("--reuse", action="store_true", help="analyse finished runs in the output instead of rerunning")
     parser.add_argument("--no-native", action="store_true", help="LAMMPS runs only")
+    parser.add_argument("--gamma", type=float, nargs="+", default=[0.0], help="surface energies (mJ/m^2)")
+    parser.add_argument("--seed", type=int, nargs="+", default=None, help="seeds (default the preset's)")
     args = parser.parse_args()
-    cfg = load_config(args.preset).with_updates({"material.surface_energy_mJ_m2": 0.0})
+    base = load_config(args.preset)
     rows = []
-    if not args.no_native:
-        rows.append(run_case("native", cfg, args.output / "native", 0, args.reuse))
-        print(json.dumps(rows[-1]), flush=True)
-    for ranks in args.ranks:
-        rows.append(run_case("lammps", cfg, args.output / f"lammps_{ranks}ranks", ranks, args.reuse))
-        print(json.dumps(rows[-1]), flush=True)
-    print(f"\n{'engine':<8} {'cores':>5} {'N':>6} {'phi':>7} {'S_a um':>8} {'S_q um':>8} {'wall s':>8}")
+    for gamma in args.gamma:
+        for seed in args.seed or [base.seed]:
+            cfg = base.with_updates({"material.surface_energy_mJ_m2": gamma, "seed": seed})
+            case = args.output / f"gamma{gamma:g}_seed{seed}"
+            if not args.no_native:
+                rows.append(run_case("native", cfg, case / "native", 0, args.reuse))
+                print(json.dumps(rows[-1]), flush=True)
+            for ranks in args.ranks:
+                rows.append(run_case("lammps", cfg, case / f"lammps_{ranks}ranks", ranks, args.reuse))
+                print(json.dumps(rows[-1]), flush=True)
+    print(f"\n{'engine':<8} {'gamma':>5} {'seed':>4} {'cores':>5} {'N':>6} "
+          + " ".join(f"{name:>11}" for name in METRICS) + f" {'wall s':>8}")
     for row in rows:
-        print(f"{row['engine']:<8} {row['ranks_or_threads']:>5} {row['n_particles']:>6} {row['phi']:>7.4f} "
-              f"{row['Sa']:>8.2f} {row['Sq']:>8.2f} {row['wall_s']:>8.1f}")
+        print(f"{row['engine']:<8} {row['gamma_mJ_m2']:>5g} {row['seed']:>4} {row['ranks_or_threads']:>5} "
+              f"{row['n_particles']:>6} " + " ".join(f"{row[name]:>11.4g}" for name in METRICS)
+              + f" {row['wall_s']:>8.1f}")
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault((row["engine"], row["ranks_or_threads"], row["gamma_mJ_m2"]), []).append(row)
+    if any(len(group) > 1 for group in groups.values()):
+        print(f"\nmean +- seed-to-seed std\n{'engine':<8} {'cores':>5} {'gamma':>5} {'seeds':>5} "
+              + " ".join(f"{name:>19}" for name in METRICS))
+        for (engine, cores, gamma), group in groups.items():
+            cells = []
+            for name in METRICS:
+                values = np.array([row[name] for row in group])
+                std = values.std(ddof=1) if len(values) > 1 else float("nan")
+                cells.append(f"{values.mean():>10.4g} +- {std:<6.2g}")
+            print(f"{engine:<8} {cores:>5} {gamma:>5g} {len(group):>5} " + " ".join(cells))
 
 
 if __name__ == "__main__":

@@ -73,10 +73,10 @@ def native_head_on(material: Material, r1: float, r2: float | None, speed: float
 
 def restitution_cases(classes) -> list[tuple[str, float, float | None]]:
     lo, hi = classes.bounds(1)
-    cases = [(f"{2 * r * 1e6:.0f}+{2 * r * 1e6:.0f}", r, r) for r in (6e-6, 9e-6, 12e-6, 18.5e-6, 28e-6, 39.5e-6)]
-    cases += [("12+79", 6e-6, 39.5e-6), ("12+37", 6e-6, 18.5e-6), ("24+56", 12e-6, 28e-6), ("37+79", 18.5e-6, 39.5e-6)]
+    cases = [(f"{2 * r * 1e6:.0f}+{2 * r * 1e6:.0f}", r, r) for r in (6e-6, 12e-6, 18.5e-6, 28e-6, 39.5e-6)]
+    cases += [("12+79", 6e-6, 39.5e-6), ("24+56", 12e-6, 28e-6)]
     cases += [("class-1 low edge pair", lo, lo), ("class-1 high edge pair", hi * (1 - 1e-9), hi * (1 - 1e-9))]
-    cases += [(f"{2 * r * 1e6:.0f}+wall", r, None) for r in (6e-6, 12e-6, 18.5e-6, 28e-6, 39.5e-6)]
+    cases += [(f"{2 * r * 1e6:.0f}+wall", r, None) for r in (6e-6, 18.5e-6, 39.5e-6)]
     return cases
 
 

@@ -4,12 +4,14 @@ The deck is plain LAMMPS input (units si) that runs with any LAMMPS build that h
 GRANULAR package, so it can be taken to a cluster as is:
 
 - particles from a data file (`atom_style sphere`, per-atom diameter and density);
-- `pair_style granular`: hertz/material (or jkr) + viscoelastic damping calibrated on the
-  median particle (powderbed.lammps.model) + mindlin tangential;
-- substrate: `fix wall/gran granular ... zplane 0 NULL`;
+- atom types by radius class; `pair_style granular`: hertz/material (or jkr) + viscoelastic
+  damping with eta_0 per pair of classes (powderbed.lammps.model) + mindlin tangential; with
+  cohesion `hybrid/overlay` with `lepton/sphere` for the van der Waals attraction (package LEPTON,
+  checked at the start of the deck);
+- substrate: `fix wall/gran granular ... zplane 0 NULL`, one per wall group of classes;
 - blade: a block region behind x_front, from z = H up, moving along +x through an
   equal-style variable of the simulated `time` (so a restart puts it back where it was),
-  with `fix wall/gran/region`;
+  with `fix wall/gran/region` per wall group; van der Waals at the walls by `fix addforce`;
 - periodic y; particles beyond x = L deleted by `fix evaporate`;
 - the three phases as `run N upto` commands ending at absolute time steps, so a restart
   deck reruns the same commands from wherever the restart file stands.
@@ -22,7 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from powderbed.config import ScenarioConfig
-from powderbed.lammps.model import granular_model, median_radius
+from powderbed.lammps.model import (RadiusClasses, package_note, pair_coeff_commands, pair_style_command,
+                                    radius_classes, wall_fix_commands, wall_fix_ids, wall_group_commands,
+                                    wall_vdw_commands)
 from powderbed.materials import Material
 from powderbed.scenarios.rundir import CHECKPOINTS
 
@@ -58,7 +62,8 @@ class SpreadingPlan:
     Attributes (SI): material, gravity (m/s^2), length L, width W, gap H, blade thickness,
     blade start (front face x), domain height (box top), dt (s), blade velocity (m/s),
     deposition end time (s), phases, log/checkpoint/snapshot intervals (steps),
-    calibration radius R_50 (m) of the viscoelastic damping, cohesion switches.
+    median radius R_50 (m, sets the neighbour skin), the radius classes (atom types) of the
+    viscoelastic damping, cohesion switches.
     """
 
     material: Material
@@ -76,7 +81,8 @@ class SpreadingPlan:
     log_every: int
     checkpoint_every: int
     snapshot_every: int
-    calibration_radius: float
+    median_radius: float
+    classes: RadiusClasses
     substrate_cohesion: bool
     blade_cohesion: bool
     cohesionless_deposition: bool
@@ -122,30 +128,47 @@ def plan_from_config(cfg: ScenarioConfig, radii: np.ndarray, dt: float) -> Sprea
     phases = tuple(Phase(name, end) for name, end in zip(("deposition", "spreading", "relaxation"), steps))
     log_every = max(1, round(cfg.output.log_interval_s / dt))
     snapshot_every = max(1, round(cfg.output.snapshot_interval_s / dt)) if cfg.output.snapshot_interval_s > 0 else 0
+    if radii.size == 0:
+        raise ValueError("a LAMMPS run needs particles (radii is empty)")
+    material = cfg.material.to_material()
     return SpreadingPlan(
-        material=cfg.material.to_material(), gravity=cfg.material.gravity_m_s2,
+        material=material, gravity=cfg.material.gravity_m_s2,
         length=g.length_mm * 1e-3, width=g.width_mm * 1e-3, gap=g.gap_um * 1e-6,
         blade_thickness=g.blade_thickness_mm * 1e-3, blade_start=g.blade_start_x_mm * 1e-3,
         domain_height=cfg.domain_height_m(), dt=dt, blade_velocity=ph.blade_velocity_mm_s * 1e-3,
         deposition_end=deposition_end, phases=phases, log_every=log_every,
         checkpoint_every=log_every * CHECKPOINT_LOG_INTERVALS, snapshot_every=snapshot_every,
-        calibration_radius=median_radius(radii), substrate_cohesion=g.substrate_cohesion,
+        median_radius=float(np.median(radii)), classes=radius_classes(material, float(np.min(radii)),
+                                                                      float(np.max(radii))),
+        substrate_cohesion=g.substrate_cohesion,
         blade_cohesion=g.blade_cohesion, cohesionless_deposition=cfg.preparation.cohesionless_deposition,
         seed=cfg.seed, min_radius=float(np.min(radii)), max_diameter=float(2.0 * np.max(radii)),
     )
 
 
 def _contact_commands(plan: SpreadingPlan, cohesion: bool) -> list[str]:
-    """pair_coeff and the two granular walls; `cohesion` False forces the non-cohesive model everywhere."""
-    m, r50 = plan.material, plan.calibration_radius
-    pair = granular_model(m, r50, wall=False, cohesive=cohesion and plan.cohesive)
-    floor = granular_model(m, r50, wall=True, cohesive=cohesion and plan.cohesive and plan.substrate_cohesion)
-    blade = granular_model(m, r50, wall=True, cohesive=cohesion and plan.cohesive and plan.blade_cohesion)
-    return [
-        f"pair_coeff * * {pair}",
-        f"fix substrate all wall/gran granular {floor} zplane 0.0 NULL",
-        f"fix blade_wall all wall/gran/region granular {blade} region blade",
-    ]
+    """pair_coeff of every class pair, the wall fixes of every wall group and the walls' van der Waals.
+
+    `cohesion` False forces the non-cohesive model everywhere (the van der Waals overlay is scaled to 0).
+    """
+    m, classes = plan.material, plan.classes
+    cohesive = cohesion and plan.cohesive
+    floor_cohesive, blade_cohesive = cohesive and plan.substrate_cohesion, cohesive and plan.blade_cohesion
+    lines = pair_coeff_commands(m, classes, cohesive)
+    lines += wall_fix_commands(m, classes, "substrate", "wall/gran", "zplane 0.0 NULL", floor_cohesive)
+    lines += wall_fix_commands(m, classes, "blade_wall", "wall/gran/region", "region blade", blade_cohesive)
+    lines += wall_vdw_commands(m, floor_cohesive, ("blade_front", plan.blade_thickness, plan.gap)
+                               if blade_cohesive else None)
+    return lines
+
+
+def _uncontact_commands(plan: SpreadingPlan, cohesion: bool) -> list[str]:
+    """`unfix` of what `_contact_commands(plan, cohesion)` defined, before it is redefined."""
+    cohesive = cohesion and plan.cohesive
+    ids = wall_fix_ids(plan.classes, "substrate") + wall_fix_ids(plan.classes, "blade_wall")
+    ids += ["vdw_floor"] if cohesive and plan.substrate_cohesion else []
+    ids += ["vdw_blade"] if cohesive and plan.blade_cohesion else []
+    return [f"unfix {fix}" for fix in ids]
 
 
 def build_deck(plan: SpreadingPlan, restart_file: str | None = None, restart_step: int = 0,
@@ -154,9 +177,10 @@ def build_deck(plan: SpreadingPlan, restart_file: str | None = None, restart_ste
 
     All paths are relative to the run directory, where LAMMPS is started.
     """
-    skin = 0.1 * 2.0 * plan.calibration_radius
+    skin = 0.1 * 2.0 * plan.median_radius
     lines = [f"# powderbed spreading scenario (SPEC.md 3) for LAMMPS, units si. {provenance}".rstrip(),
              "# run from the run directory:  mpirun -n N lmp -in lammps/in.spreading -log lammps/log.lammps", ""]
+    lines += [package_note(plan.material)]
     if restart_file is None:
         lines += [
             "units si", "atom_style sphere", "dimension 3",
@@ -168,7 +192,9 @@ def build_deck(plan: SpreadingPlan, restart_file: str | None = None, restart_ste
     lines += [
         f"neighbor {skin:.10g} bin", "neigh_modify delay 0 every 1 check yes",
         f"timestep {plan.dt:.10g}",
-        "pair_style granular",
+        pair_style_command(plan.material, plan.classes),
+        f"# {plan.classes.n} atom types = radius classes of the damping, {len(plan.classes.wall_groups)} wall groups",
+        *wall_group_commands(plan.classes),
         "",
         "# blade: front face at x_front(t) = x0 + v_T max(0, t - t_deposition), bottom edge at z = H",
         f"variable blade_shift equal {plan.blade_velocity:.10g}*(time-{plan.deposition_end:.10g})"
@@ -199,7 +225,7 @@ def build_deck(plan: SpreadingPlan, restart_file: str | None = None, restart_ste
         cohesion = not (plan.cohesionless_deposition and phase.name == "deposition")
         lines += ["", f"# phase: {phase.name}, until t = {phase.end_step * plan.dt:.6g} s"]
         if installed is not None and cohesion != installed:
-            lines += ["unfix substrate", "unfix blade_wall"]
+            lines += _uncontact_commands(plan, installed)
         if cohesion != installed:
             lines += _contact_commands(plan, cohesion)
             installed = cohesion

@@ -234,24 +234,33 @@ def pair_style_command(material: Material, classes: RadiusClasses) -> str:
     return f"pair_style hybrid/overlay granular lepton/sphere {classes.pair_cutoff(material, classes.n, classes.n):.10g}"
 
 
-def pair_coeff_commands(material: Material, classes: RadiusClasses, cohesive: bool) -> list[str]:
+def pair_coeff_commands(material: Material, classes: RadiusClasses, cohesive: bool,
+                        present: set[int] | None = None) -> list[str]:
     """`pair_coeff k l ...` of every type pair: granular with the class pair's damping, plus the vdW overlay.
 
     For the style of `pair_style_command`; `cohesive` False (a cohesionless phase) gives hertz/material
-    and a zero overlay.
+    and a zero overlay. `present`: only these types have atoms (a probe of a few spheres), so the
+    other pairs get one wildcard line instead of a line each.
     """
-    pairs = [(k, l) for k in range(1, classes.n + 1) for l in range(k, classes.n + 1)]
-    if material.surface_energy <= 0:
-        return [f"pair_coeff {k} {l} {granular_model(material, classes.pair_damping(material, k, l), False)}"
-                for k, l in pairs]
-    lines = [f"pair_coeff {k} {l} granular {granular_model(material, classes.pair_damping(material, k, l), cohesive)}"
-             for k, l in pairs]
+    kinds = range(1, classes.n + 1) if present is None else sorted(present)
+    pairs = [(k, l) for k in kinds for l in kinds if l >= k]
+    hybrid = material.surface_energy > 0
+    sub = "granular " if hybrid else ""
+    lines = [] if present is None else [
+        f"pair_coeff * * {sub}{granular_model(material, classes.pair_damping(material, 1, 1), cohesive)}"]
+    lines += [f"pair_coeff {k} {l} {sub}{granular_model(material, classes.pair_damping(material, k, l), cohesive)}"
+              for k, l in pairs]
+    if not hybrid:
+        return lines
     # lepton parses its expression at every pair_coeff (milliseconds), so the cutoffs go by blocks of
     # types (the wall groups), each block pair with the cutoff of its largest radii: smaller spheres of
     # a block feel the tail a little beyond D_max, up to 2 (R_hi - R) further, where it is below
     # (D_min / D_max)^2 ~ 3e-8 of the contact value
     expression = vdw_pair_expression(material) if cohesive else "0*r"
     blocks = classes.wall_groups
+    if present is not None:
+        lines.append(f'pair_coeff * * lepton/sphere "{expression}" {classes.pair_cutoff(material, classes.n, classes.n):.10g}')
+        blocks = tuple(block for block in blocks if any(block[0] <= kind <= block[1] for kind in present))
     for a, (first_a, last_a) in enumerate(blocks):
         for first_b, last_b in blocks[a:]:
             cutoff = classes.pair_cutoff(material, last_a, last_b)

@@ -33,12 +33,12 @@ BLADE_FRONT, BLADE_BOTTOM, BLADE_THICKNESS = 2e-4, 1.5e-4, 5e-5
 
 
 def _deck(material: Material, classes: RadiusClasses, wall: str | None, dt: float, steps: int,
-          every: int, observables: list[str], cohesive: bool) -> str:
+          every: int, observables: list[str], cohesive: bool, present: set[int]) -> str:
     lines = [package_note(material), "units si", "atom_style sphere", "atom_modify map array",
              "boundary f p f", "comm_modify vel yes", "read_data probe.data",
              "neighbor 2e-6 bin", "neigh_modify delay 0 every 1 check yes",
              pair_style_command(material, classes), *wall_group_commands(classes),
-             *pair_coeff_commands(material, classes, cohesive), "fix integrate all nve/sphere"]
+             *pair_coeff_commands(material, classes, cohesive, present), "fix integrate all nve/sphere"]
     if wall == "floor":
         lines += wall_fix_commands(material, classes, "floor", "wall/gran", "zplane 0.0 NULL", cohesive)
         lines += wall_vdw_commands(material, floor=cohesive, blade=None)
@@ -72,7 +72,9 @@ def run_probe(material: Material, classes: RadiusClasses, radii, positions, velo
                           material.density if density is None else density, BOX_LO, BOX_HI,
                           velocities=np.asarray(velocities, dtype=np.float64), types=classes.type_of(radii),
                           n_types=classes.n)
-        (work / "in.probe").write_text(_deck(material, classes, wall, dt, steps, every, observables, cohesive))
+        present = {int(kind) for kind in classes.type_of(radii)}
+        (work / "in.probe").write_text(_deck(material, classes, wall, dt, steps, every, observables, cohesive,
+                                             present))
         lines: list[str] = []
         run_lammps("in.probe", cwd=work, on_line=lines.append)
     rows, in_thermo = [], False

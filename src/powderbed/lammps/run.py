@@ -25,8 +25,8 @@ from powderbed.io import Box, ParticleFrame, read_frame, write_frame
 from powderbed.lammps.datafile import write_sphere_data
 from powderbed.lammps.deck import (DATA_FILE, DECK_FILE, FINAL_DUMP, RESTART_FILES, RESUME_DECK_FILE,
                                    SNAPSHOT_DUMP, THERMO_COLUMNS, SpreadingPlan, build_deck, plan_from_config)
-from powderbed.lammps.model import viscoelastic_damping
-from powderbed.lammps.runtime import LammpsResult, LammpsRuntime, find_runtime, run_lammps
+from powderbed.lammps.model import required_packages
+from powderbed.lammps.runtime import LammpsResult, LammpsRuntime, find_runtime, require_packages, run_lammps
 from powderbed.scenarios.rundir import FINAL, FINAL_VTK, LOG, SNAPSHOTS, RunDir, RunDirError
 from powderbed.scenarios.spreading import LOG_COLUMNS, RunInterrupted, generate_powder, run_metadata, time_step
 
@@ -177,7 +177,8 @@ def _write_inputs(cfg: ScenarioConfig, run: RunDir, radii: np.ndarray, positions
     run.record(DATA_FILE, DECK_FILE, *LAMMPS_OUTPUTS, patterns=(SNAPSHOT_DUMP,))
     lo, hi = plan.box()
     write_sphere_data(run_dir / DATA_FILE, positions, radii, plan.material.density, lo, hi,
-                      title=f"powderbed initial powder, {provenance}")
+                      title=f"powderbed initial powder, {provenance}", types=plan.classes.type_of(radii),
+                      n_types=plan.classes.n)
     (run_dir / DECK_FILE).write_text(build_deck(plan, provenance=provenance))
 
 
@@ -251,6 +252,7 @@ def run_spreading_lammps(cfg: ScenarioConfig | None, run_dir: str | os.PathLike,
     cfg = run.config_for_run(cfg, action, "run_spreading_lammps")
 
     radii, positions, plan, metadata, provenance = _scenario(cfg)
+    require_packages(required_packages(plan.material), runtime)
     checkpoint = latest_restart(runtime, run_dir) if action == "resume" else None
     if checkpoint is None:
         _write_inputs(cfg, run, radii, positions, plan, provenance)
@@ -285,9 +287,8 @@ def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run: RunDir, metadata: dic
     n_initial = metadata["psd_sample"]["count"]
     engine = {
         "engine": "lammps", "lammps_version": version, "ranks": ranks,
-        "lammps_damping_eta0_pair": viscoelastic_damping(plan.material, plan.calibration_radius),
-        "lammps_damping_eta0_wall": viscoelastic_damping(plan.material, plan.calibration_radius, wall=True),
-        "damping_calibration_radius_m": plan.calibration_radius,
+        "lammps_damping_classes_edges_m": list(plan.classes.edges),
+        "lammps_damping_wall_groups": [list(group) for group in plan.classes.wall_groups],
     }
     frame.metadata = {**metadata, **engine, "step": plan.end_step, "dt_s": plan.dt,
                       "removed_count": n_initial - len(frame)}
