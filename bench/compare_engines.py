@@ -31,19 +31,16 @@ from powderbed.scenarios.spreading import run_spreading
 METRICS = ("phi_mean", "phi_gap", "Sa", "Sq", "Ssk", "Sku", "Qk_std", "Lambda_mean")
 
 
-def analysis_options(cfg, h_ref: str = "gap") -> AnalysisOptions:
-    """Window [0, 0.7 L] in 7 strips, packing box up to `h_ref` (gap or mean surface height)."""
+def analysis_options(cfg) -> AnalysisOptions:
+    """Window [0, 0.7 L] in 7 strips (phi_mean and phi_gap are both computed)."""
     window = 0.7 * cfg.geometry.length_mm
-    return AnalysisOptions(window_x_mm=(0.0, window), strip_length_mm=window / 7, gap_um=cfg.geometry.gap_um,
-                           h_ref=h_ref)
+    return AnalysisOptions(window_x_mm=(0.0, window), strip_length_mm=window / 7, gap_um=cfg.geometry.gap_um)
 
 
 def layer_metrics(frame, cfg) -> dict:
-    """METRICS of a final layer: the mean-surface analysis, plus phi under the gap."""
-    metrics = analyze_layer(frame, analysis_options(cfg, "mean")).global_metrics
-    gap = analyze_layer(frame, analysis_options(cfg, "gap")).global_metrics
-    return {**{name: metrics[name] for name in METRICS if name in metrics},
-            "phi_mean": metrics["phi"], "phi_gap": gap["phi"]}
+    """METRICS of a final layer."""
+    metrics = analyze_layer(frame, analysis_options(cfg)).global_metrics
+    return {name: metrics[name] for name in METRICS}
 
 
 def run_case(engine: str, cfg, run_dir: Path, ranks: int, reuse: bool) -> dict:
