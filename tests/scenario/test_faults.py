@@ -376,3 +376,44 @@ def test_an_interrupted_study_exits_with_the_signal_code():
 
     assert StudyInterrupted("x", signal.SIGTERM).exit_code == 143 == exit_code(StudyInterrupted("x", signal.SIGTERM))
     assert StudyInterrupted("x").exit_code == 130
+
+
+def test_a_study_worker_that_gets_sigterm_checkpoints_its_layer(fast_config, tmp_path):
+    import multiprocessing as mp
+    from queue import Empty
+
+    from powderbed.analysis.layer import AnalysisOptions
+    from powderbed.study.config import LayerSpec
+    from powderbed.study.layout import read_record
+    from powderbed.study.runner import LayerTask, _layer_main
+
+    scenario = load_config(fast_config).with_updates({"output.checkpoint_interval_wall_s": 1e6,
+                                                     "phases.end_time_s": 0.05})
+    spec = LayerSpec(name="g0.1_s1", gamma_mJ_m2=0.1, bond_number=scenario.bond_number(), seed=1, scenario=scenario)
+    task = LayerTask(spec, tmp_path / "layer", "simulate", AnalysisOptions(), "hash",
+                     scenario.powder.psd.bond_reference_diameter(), threads=1)
+    context = mp.get_context("spawn")
+    queue = context.Queue()
+    worker = context.Process(target=_layer_main, args=(task, queue, os.getpid()), daemon=True)
+    worker.start()
+
+    def receive():
+        while True:
+            try:
+                return queue.get(timeout=0.5)
+            except Empty:
+                assert worker.is_alive(), f"the worker ended with exit code {worker.exitcode} and no message"
+
+    try:
+        kind, name, message = receive()
+        while "time_s" not in message or message["time_s"] <= 0:  # the simulation is under way
+            kind, name, message = receive()
+        os.kill(worker.pid, signal.SIGTERM)  # a batch scheduler signals every process of the job
+        while kind == "progress":
+            kind, name, message = receive()
+    finally:
+        worker.join(300)
+    assert (kind, name) == ("interrupted", "g0.1_s1"), message
+    assert worker.exitcode == 0
+    assert read_checkpoint(task.directory / "checkpoint.h5")["engine"]["step_count"] > 0
+    assert read_record(task.directory)["status"] == "simulating"  # a rerun resumes it
