@@ -32,6 +32,7 @@ from rich.console import Console
 from rich.live import Live
 
 from powderbed import __version__
+from powderbed.atomic import write_text
 from powderbed.errors import interrupt_exit_code
 from powderbed.scenarios.rundir import checkpoint_files
 from powderbed.study.config import LayerSpec, StudyPlan, options_dict
@@ -176,7 +177,7 @@ def _layer_main(task: LayerTask, queue: Any, parent_pid: int) -> None:
         queue.put(("interrupted", name, "checkpoint written; rerun to resume"))
     except BaseException as exc:  # reported to the study, which carries on with the other layers
         task.directory.mkdir(parents=True, exist_ok=True)
-        (task.directory / "error.txt").write_text(traceback.format_exc())
+        write_text(task.directory / "error.txt", traceback.format_exc())
         queue.put(("failed", name, f"{type(exc).__name__}: {exc}"))
     else:
         queue.put(("done", name, record))
