@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from powderbed.atomic import write_text
 from powderbed.config import ScenarioConfig, load_config
 from powderbed.io import Box, ParticleFrame, read_frame, write_frame
 from powderbed.lammps.datafile import write_sphere_data
@@ -179,7 +180,7 @@ def _write_inputs(cfg: ScenarioConfig, run: RunDir, radii: np.ndarray, positions
     write_sphere_data(run_dir / DATA_FILE, positions, radii, plan.material.density, lo, hi,
                       title=f"powderbed initial powder, {provenance}", types=plan.classes.type_of(radii),
                       n_types=plan.classes.n)
-    (run_dir / DECK_FILE).write_text(build_deck(plan, provenance=provenance))
+    write_text(run_dir / DECK_FILE, build_deck(plan, provenance=provenance))
 
 
 def prepare_lammps_run(cfg: ScenarioConfig, run_dir: str | os.PathLike, force: bool = False) -> Path:
@@ -259,8 +260,8 @@ def run_spreading_lammps(cfg: ScenarioConfig | None, run_dir: str | os.PathLike,
         deck = DECK_FILE
     else:
         restart_file, step = checkpoint
-        (run_dir / RESUME_DECK_FILE).write_text(build_deck(plan, restart_file=restart_file, restart_step=step,
-                                                           provenance=provenance))
+        write_text(run_dir / RESUME_DECK_FILE, build_deck(plan, restart_file=restart_file, restart_step=step,
+                                                          provenance=provenance))
         deck = RESUME_DECK_FILE
 
     run.record(LOG)
