@@ -14,8 +14,8 @@ States of a directory:
 * *unfinished*: a manifest but no ``summary.json``: continue with ``resume`` (``--resume``);
 * *finished*: ``summary.json`` written (last, atomically) by the run.
 
-A directory written by powderbed before the manifest existed counts as finished when it
-holds both ``config.toml`` and ``summary.json``.
+A directory written by powderbed before the manifest existed counts as a run when it holds
+``config.toml`` beside ``summary.json`` (finished) or beside the engine's checkpoint (unfinished).
 """
 
 from __future__ import annotations
@@ -128,8 +128,10 @@ class RunDir:
         return self._manifest
 
     def _legacy(self) -> bool:
-        """A finished run written before manifests existed."""
-        return self.manifest() is None and (self.path / CONFIG).is_file() and (self.path / SUMMARY).is_file()
+        """A run written before manifests existed: its config beside its summary or its checkpoint."""
+        if self.manifest() is not None or not (self.path / CONFIG).is_file():
+            return False
+        return (self.path / SUMMARY).is_file() or any(path.is_file() for path in self.checkpoints)
 
     def is_finished(self) -> bool:
         return (self.path / SUMMARY).is_file() and (self.manifest() is not None or self._legacy())
