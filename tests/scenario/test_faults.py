@@ -291,6 +291,10 @@ def test_more_threads_than_the_machine_has_are_refused_before_anything_is_writte
     result = _cli("simulate", fast_config, "-o", run_dir, "--set", f"numerics.threads={too_many}")
     assert result.exit_code == 2 and "numerics.threads" in result.output and "Traceback" not in result.output
     assert not run_dir.exists()
+    too_many_file = tmp_path / "threads.toml"
+    too_many_file.write_text(FAST.replace("threads = 1", f"threads = {too_many}"))
+    checked = _cli("config", "check", too_many_file)
+    assert checked.exit_code == 0 and "Warning: numerics.threads" in checked.output  # valid, not runnable here
     # a run started elsewhere with more threads: resuming it here says so
     run = RunDir(run_dir)
     run.start(load_config(fast_config).with_updates({"numerics.threads": too_many}))

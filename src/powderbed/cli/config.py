@@ -40,3 +40,10 @@ def check(source: str) -> None:
                f"{p.solid_volume_mm3} mm^3 of powder, gamma = {cfg.material.surface_energy_mJ_m2} mJ/m^2, "
                f"seed {cfg.seed}; blade reaches x = L at t = {cfg.spreading_end_s():g} s, run ends at "
                f"{cfg.phases.end_time_s:g} s; default dt <= {cfg.default_time_step():.3g} s")
+    from powderbed.backends import check_machine
+    from powderbed.config import ConfigError
+
+    try:
+        check_machine(cfg)
+    except ConfigError as exc:  # valid, but not runnable on this machine as it stands
+        click.echo(f"Warning: {exc}", err=True)
