@@ -262,6 +262,7 @@ class OutputConfig(_Section):
         0.0, ge=0, description="simulated time between snapshots (s); 0: final state only")
     checkpoint_interval_wall_s: float = Field(300.0, gt=0, description="wall-clock time between checkpoints (s)")
     vtk: bool = Field(True, description="also write ParaView .vtu files (final state and snapshots)")
+    snapshot_vtk: bool = Field(True, description="with vtk: a .vtu file per snapshot too (false: final state only)")
 
 
 class PreparationConfig(_Section):

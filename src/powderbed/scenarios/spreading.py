@@ -266,7 +266,7 @@ def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume
     series = None
     if schedule.snapshot_every:
         run.record_folder(SNAPSHOTS)
-        if cfg.output.vtk:
+        if cfg.output.vtk and cfg.output.snapshot_vtk:
             run.record(f"{SNAPSHOTS}/particles.pvd")
             from powderbed.io.vtk import ParticleSeries
             series = ParticleSeries(run_dir / "snapshots", "particles")

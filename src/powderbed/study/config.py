@@ -275,6 +275,15 @@ def load_study(path: str | os.PathLike | None) -> StudyPlan:
     return plan_study(parse_study(text, str(path)), text, str(path), path.resolve().parent)
 
 
+#: snapshots a study takes of each layer by default (over the whole run; every 0.1 s of the 1.5 s reference)
+STUDY_SNAPSHOTS = 15
+
+
+def snapshot_interval_s(scenario: ScenarioConfig) -> float:
+    """The study's default snapshot interval (s): the run's end time / STUDY_SNAPSHOTS."""
+    return round(scenario.phases.end_time_s / STUDY_SNAPSHOTS, 12)
+
+
 def _scenario_reference_diameter(scenario: ScenarioConfig) -> float:
     """Default d_ref: the scenario PSD's choice (powder.psd.bond_reference, number-mean by default) (m)."""
     return scenario.powder.psd.bond_reference_diameter()
@@ -313,6 +322,10 @@ def plan_study(study: StudyConfig, source_text: str, source: str, base_dir: Path
             base = base.with_updates(dict(study.base.overrides))
         except ValueError as exc:
             raise StudyConfigError(f"{source}: base.overrides: {exc}") from None
+    if base.output.snapshot_interval_s == 0:
+        # the layer-formation figures need the layer's history: coarse snapshots, no .vtu files for them
+        base = base.with_updates({"output.snapshot_interval_s": snapshot_interval_s(base),
+                                  "output.snapshot_vtk": False})
 
     try:
         options = AnalysisOptions(**{**scenario_defaults(base), **study.analysis})

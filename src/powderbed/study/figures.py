@@ -23,6 +23,9 @@ from matplotlib.collections import PolyCollection  # noqa: E402
 from matplotlib.colors import Normalize, TwoSlopeNorm  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from powderbed.analysis.profile import WINDOW_FILL_WARNING  # noqa: E402
+from powderbed.scenarios.mass_balance import CATEGORIES  # noqa: E402
+from powderbed.study.evolution import read_mass_balance, read_profiles  # noqa: E402
 from powderbed.study.tables import LayerResult, StudyResults  # noqa: E402
 
 FIGURE_DIR = "figures"
@@ -32,6 +35,7 @@ X_CMAP = "plasma"
 
 # ---- names of the stored analysis quantities (powderbed.analysis.layer, docs/analysis.md) ----
 KEY_PHI, KEY_EXPOSED = "phi", "exposed_fraction"
+KEY_PHI_MEAN, KEY_PHI_GAP, KEY_FILL = "phi_mean", "phi_gap", "window_fill"
 KEY_SA, KEY_SQ, KEY_SSK, KEY_SKU = "Sa", "Sq", "Ssk", "Sku"          # Sa, Sq in um
 KEY_Q_STD, KEY_Q_SKEW, KEY_QP_STD, KEY_QP_SKEW = "Qk_std", "Qk_skew", "Qpk_std", "Qpk_skew"
 KEY_Q_GAUSS = ("Qk_gauss_amplitude", "Qk_gauss_mu", "Qk_gauss_sigma")
@@ -169,11 +173,19 @@ def height_maps(results: StudyResults) -> Figure:
 
 
 def packing_fraction_vs_bo(results: StudyResults) -> Figure:
-    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-    scatter = _versus_bo(ax, results, KEY_PHI)
-    ax.set_ylabel("packing fraction φ (-)")
-    ax.legend(fontsize=8)
-    _x_colourbar(fig, ax, scatter)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), constrained_layout=True)
+    scatter = _versus_bo(axes[0], results, KEY_PHI_MEAN)
+    axes[0].set_ylabel("packing fraction φ, h_ref = mean surface height (-)")
+    _versus_bo(axes[1], results, KEY_PHI_GAP)
+    axes[1].set_ylabel("packing fraction φ, h_ref = gap H (-)")
+    _versus_bo(axes[2], results, KEY_FILL)
+    axes[2].axhline(WINDOW_FILL_WARNING, color="tab:red", ls="--", lw=1,
+                    label=f"{WINDOW_FILL_WARNING:g}: below, the window is partly bare")
+    axes[2].set_ylabel("share of the window holding a layer (-)")
+    axes[2].set_ylim(-0.03, 1.05)
+    for ax in axes:
+        ax.legend(fontsize=8)
+    _x_colourbar(fig, axes, scatter)
     return fig
 
 
@@ -331,13 +343,90 @@ def dirichlet_vs_bo(results: StudyResults) -> Figure:
     return fig
 
 
+#: colours of the mass-balance categories (powderbed.scenarios.mass_balance)
+BALANCE_COLOURS = {"layer": "tab:green", "under_blade": "tab:olive", "heap": "tab:brown",
+                   "removed_x_min": "tab:blue", "removed_x_max": "tab:purple", "removed_z_min": "tab:grey",
+                   "removed_other": "k"}
+
+
+def _panel_grid(n: int, columns: int, width: float, height: float):
+    rows = max(1, math.ceil(n / columns))
+    fig, axes = plt.subplots(rows, min(columns, max(n, 1)), figsize=(width, height * rows), squeeze=False,
+                             constrained_layout=True)
+    for ax in axes.ravel()[n:]:
+        ax.set_visible(False)
+    return fig, axes.ravel()
+
+
+def mass_balance(results: StudyResults) -> Figure:
+    fig, axes = _panel_grid(len(results.layers), 3, 14, 3.0)
+    for ax, layer in zip(axes, results.layers):
+        ax.set_title(f"{_layer_label(layer)}, seed {layer.seed}", fontsize=8)
+        balance = read_mass_balance(layer.directory.parent)
+        if balance is None:
+            ax.text(0.5, 0.5, "mass balance not in this run's log.csv", ha="center", va="center",
+                    transform=ax.transAxes, fontsize=8)
+            continue
+        volumes = np.array([balance[f"{c}_volume_mm3"] for c in CATEGORIES])
+        total = volumes.sum(axis=0)
+        share = volumes / np.where(total > 0, total, 1.0)
+        ax.stackplot(balance["time_s"], share, colors=[BALANCE_COLOURS[c] for c in CATEGORIES],
+                     labels=[c.replace("_", " ") for c in CATEGORIES])
+        ax.set_xlim(balance["time_s"][0], balance["time_s"][-1])
+        ax.set_ylim(0, 1)
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel("share of the powder volume (-)")
+    handles, labels = next((ax.get_legend_handles_labels() for ax in axes if ax.get_legend_handles_labels()[0]),
+                           ([], []))
+    if handles:
+        fig.legend(handles[::-1], labels[::-1], loc="outside right center", fontsize=8)
+    return fig
+
+
+def layer_profiles(results: StudyResults) -> Figure:
+    layers = results.first_seed_per_bond()
+    fig, axes = plt.subplots(len(layers), 3, figsize=(15, 2.6 * len(layers) + 0.6), squeeze=False,
+                             constrained_layout=True)
+    for row, layer in zip(axes, layers):
+        data = read_profiles(layer.directory)
+        row[0].set_ylabel(f"{_layer_label(layer)}\nφ, h_ref = mean (-)", fontsize=8)
+        row[1].set_ylabel("mean surface height (µm)")
+        row[2].set_ylabel("z_95 surface height (µm)")
+        if data is None:
+            row[0].text(0.5, 0.5, "no profiles stored for this layer", ha="center", va="center",
+                        transform=row[0].transAxes, fontsize=8)
+            continue
+        x_mm = 0.5e3 * (data["x0_m"] + data["x1_m"])
+        times = data["time_s"]
+        norm = Normalize(float(np.nanmin(times)), float(np.nanmax(times)) if len(times) > 1 else 1.0)
+        cmap = plt.get_cmap("cividis")
+        for k, t in enumerate(times):
+            final = k == len(times) - 1
+            style = {"color": "k", "lw": 1.8, "zorder": 3} if final else {"color": cmap(norm(t)), "lw": 0.9}
+            row[0].plot(x_mm, data["phi_mean"][k], **style)
+            row[1].plot(x_mm, data["z_mean_m"][k] * 1e6, **style)
+            row[2].plot(x_mm, data["z95_m"][k] * 1e6, **style)
+        row[0].plot(x_mm, data["phi_gap"][-1], color="k", ls="--", lw=1, label="final, h_ref = gap")
+        row[0].plot([], [], color="k", lw=1.8, label=f"final (t = {times[-1]:.3g} s)")
+        row[0].legend(fontsize=7)
+        for ax in row:
+            ax.axvspan(*data["window_x_mm"], color="0.9", zorder=0)
+            ax.set_xlim(1e3 * data["x0_m"][0], 1e3 * data["x1_m"][-1])
+        fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=row).set_label("time t (s)")
+    for ax in axes[-1]:
+        ax.set_xlabel("x (mm); analysis window shaded")
+    return fig
+
+
 #: (file name, title, caption, function), in the order of SPEC.md 5
 FIGURES: list[tuple[str, str, str, Callable[[StudyResults], Figure]]] = [
     ("height_maps", "Layer height maps",
      "Free-surface height z_s(x, y) of the deposited layer for each Bond number (first seed).", height_maps),
     ("phi_vs_bo", "Packing fraction vs Bo",
-     "Packing fraction φ up to h_ref: strips as points coloured by their centre x, the whole window as a line "
-     "(mean over seeds).", packing_fraction_vs_bo),
+     "Packing fraction φ with the box up to each region's mean surface height (left, SPEC 4.1 default) and up to "
+     "the tool gap (middle), and the share of the window that holds a layer (right; below the dashed line the "
+     "window is partly bare substrate and its statistics mix layer and bare substrate): strips as points "
+     "coloured by their centre x, the whole window as a line (mean over seeds).", packing_fraction_vs_bo),
     ("qk_maps", "Q_k maps",
      "Delaunay triangles coloured by the local anisotropy Q_k for the lowest and the highest Bond number.", qk_maps),
     ("qk_pdfs", "Q_k distributions",
@@ -360,6 +449,16 @@ FIGURES: list[tuple[str, str, str, Callable[[StudyResults], Figure]]] = [
     ("dirichlet_vs_bo", "Dirichlet energy vs Bo",
      "Total normalised Dirichlet energy E_Λ and the exponential rate λ (maximum likelihood and histogram "
      "fit) against the Bond number.", dirichlet_vs_bo),
+    ("mass_balance", "Mass balance over time",
+     "Where the powder is, as shares of its solid volume, for every layer: in the layer behind the blade, "
+     "under the blade, in the heap in front of it, removed behind x = 0 (through the gap), past x = L, or "
+     "below the substrate (log.csv of each run).", mass_balance),
+    ("layer_profiles", "Layer formation: profiles along x over time",
+     "For each Bond number (first seed), the profile along the substrate of φ (box up to the bin's mean "
+     "surface height), of the mean surface height and of its 95th percentile z_95, in bins of L/40, from the "
+     "run's snapshots (colour: time) and the final state (black; dashed: φ with h_ref = gap). The analysis "
+     "window is shaded: a steady profile over it, and no change between the last snapshots, mean the "
+     "window samples a finished, uniform layer.", layer_profiles),
 ]
 
 

@@ -72,12 +72,35 @@ def _html_table(rows: list[dict], table_id: str) -> str:
 
 
 #: columns of the layer summary table in the report (all of them are in layers.csv)
-KEY_COLUMNS = ("layer", "gamma_mJ_m2", "bond_number", "seed", "n_particles_layer", "phi", "Sa", "Sq", "Ssk", "Sku",
-               "Qk_std", "Qk_skew", "Qpk_std", "Qpk_skew", "E_Lambda", "lambda_ml", "wall_s")
+KEY_COLUMNS = ("layer", "gamma_mJ_m2", "bond_number", "seed", "n_particles_layer", "phi_mean", "phi_gap",
+               "window_fill", "Sa", "Sq", "Ssk", "Sku", "Qk_std", "Qk_skew", "Qpk_std", "Qpk_skew", "E_Lambda",
+               "lambda_ml", "powder_layer_count", "powder_removed_x_min_count", "powder_removed_x_max_count",
+               "wall_s")
 
 
 def _key_columns(rows: list[dict]) -> list[dict]:
     return [{key: row[key] for key in KEY_COLUMNS if key in row} for row in rows]
+
+
+def _window_warnings(results: StudyResults) -> str:
+    """A list of the layers whose analysis window is partly bare substrate (window_fill below the warning)."""
+    from powderbed.analysis.profile import WINDOW_FILL_WARNING
+
+    items = []
+    for layer in results.layers:
+        fill = layer.metric("window_fill")
+        if not fill < WINDOW_FILL_WARNING:
+            continue
+        bare = [f"{s['x0_mm']:g}-{s['x1_mm']:g}" for s in layer.strips
+                if isinstance(s.get("window_fill"), (int, float)) and s["window_fill"] < WINDOW_FILL_WARNING]
+        items.append(f"<li>{html.escape(layer.name)} (γ = {layer.gamma_mJ_m2:.4g} mJ/m², seed {layer.seed}): the layer "
+                     f"fills {fill:.0%} of the window" + (f"; strips partly bare: x = {', '.join(bare)} mm" if bare else "")
+                     + "</li>")
+    if not items:
+        return (f"<p>Every layer fills its analysis window (window_fill ≥ {WINDOW_FILL_WARNING:g}: bins of the "
+                "window with a layer, docs/analysis.md).</p>")
+    return (f'<p class="broken">Partly empty windows: their statistics mix layer and bare substrate '
+            f"(window_fill &lt; {WINDOW_FILL_WARNING:g}).</p><ul>{''.join(items)}</ul>")
 
 
 def _figure_html(figure: FigureFile, study_dir: Path) -> str:
@@ -134,6 +157,12 @@ def write_report(results: StudyResults, figures: list[FigureFile], study_dir: st
 <p>One row per layer: the main global metrics over the analysis window (SPEC.md 4). Every metric is in
 the full table below and in <a href="layers.csv">layers.csv</a>.</p>
 {_html_table(_key_columns(rows), "layers-summary")}
+<p>φ is given with the packing box up to each region's mean free-surface height (phi_mean, the SPEC 4.1
+default) and up to the tool gap (phi_gap) side by side; window_fill is the share of the analysis window
+that holds a layer; the powder_* columns are the final mass balance (particles in the layer behind the
+blade, removed behind x = 0, removed past x = L; every category in layers.csv).</p>
+<h3>Window filling</h3>
+{_window_warnings(results)}
 <details><summary>All metrics of every layer</summary>
 {_html_table(rows, "layers-table")}
 </details>

@@ -188,6 +188,7 @@ def _run_layer(task: LayerTask, send) -> dict:
     from powderbed.analysis.layer import analyze_layer, write_layer_analysis
     from powderbed.backends import run_scenario
     from powderbed.io import read_frame
+    from powderbed.study.evolution import write_profiles
 
     spec, directory = task.spec, task.directory
     directory.mkdir(parents=True, exist_ok=True)
@@ -229,6 +230,7 @@ def _run_layer(task: LayerTask, send) -> dict:
     if analysis_dir.exists():
         shutil.rmtree(analysis_dir)
     write_layer_analysis(result, analysis_dir)
+    write_profiles(directory, analysis_dir, task.analysis_options, spec.scenario.geometry.length_mm * 1e-3)
     record.update(status="done", analysis_hash=task.analysis_hash, analysis_wall_s=time.monotonic() - started,
                   n_particles=int(frame.radii.shape[0]), finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                   worker_cpu_s=_cpu_seconds())

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from powderbed.atomic import write_text
+from powderbed.scenarios.mass_balance import CATEGORIES
+from powderbed.scenarios.rundir import SUMMARY
 from powderbed.study.layout import ANALYSIS_DIR, LAYERS_DIR, STUDY_RECORD, read_record
 
 LAYERS_TABLE = "layers.csv"
@@ -72,6 +74,15 @@ class LayerResult:
         """A global metric, NaN when the analysis did not produce it."""
         value = self.global_metrics.get(key)
         return float(value) if isinstance(value, (int, float)) else math.nan
+
+    @cached_property
+    def mass_balance(self) -> dict:
+        """The run's final mass balance (summary.json ``mass_balance``: category -> {count, volume_mm3});
+        empty for a run that did not record one."""
+        path = self.directory.parent / SUMMARY
+        if not path.is_file():
+            return {}
+        return json.loads(path.read_text()).get("mass_balance") or {}
 
     @property
     def wall_s(self) -> float:
@@ -152,6 +163,8 @@ def layer_rows(results: StudyResults) -> list[dict]:
 
     n_particles_layer counts the whole final configuration, removed_count the particles that
     left the domain; the metric n_particles counts the centres inside the analysis window.
+    powder_<category>_count and powder_<category>_volume_mm3 are the run's final mass balance
+    (powderbed.scenarios.mass_balance; NaN where the run did not record it).
     worker_cpu_s is the CPU time of the layer's last worker process (it includes a resumed
     simulation's part only since the resume).
     """
@@ -165,6 +178,11 @@ def layer_rows(results: StudyResults) -> list[dict]:
                "engine": layer.record.get("engine", "native"),
                "n_particles_layer": int(layer.record.get("n_particles", -1)),
                "removed_count": int(layer.record.get("removed_count", -1))}
+        balance = layer.mass_balance
+        for category in CATEGORIES:
+            entry = balance.get(category, {})
+            row[f"powder_{category}_count"] = entry.get("count", math.nan)
+            row[f"powder_{category}_volume_mm3"] = entry.get("volume_mm3", math.nan)
         row.update({key: layer.metric(key) for key in metric_keys})
         row.update({"simulation_wall_s": float(layer.record.get("simulation_wall_s") or math.nan),
                     "analysis_wall_s": float(layer.record.get("analysis_wall_s") or math.nan),
