@@ -60,13 +60,16 @@ def _value_text(value: Any) -> str:
 
 
 def format_validation_error(exc: ValidationError, header: str, model: type[BaseModel] | None = None,
-                            prefix: str = "", cross_field_keys: tuple[str, ...] = ()) -> str:
+                            prefix: str = "", cross_field_keys: tuple[str, ...] = (),
+                            key_name: Callable[[str], str] | None = None) -> str:
     """One message for all problems of ``exc``, headed by ``header`` (``invalid config (run.toml)``, a file name).
 
     ``model``: the root model validated (for did-you-mean hints and field descriptions);
     ``prefix``: prepended to every key (e.g. ``"analysis."``); ``cross_field_keys``: dotted
-    keys that messages of cross-field checks start with (those are shown as they are).
+    keys that messages of cross-field checks start with (those are shown as they are);
+    ``key_name``: how a key is shown (default ``'section.key'``; a command shows its option, ``--key``).
     """
+    show = key_name or (lambda key: f"'{key}'")
     problems = []
     for err in exc.errors():
         parts = tuple(p for p in err["loc"] if not str(p).startswith("function-"))
@@ -75,7 +78,7 @@ def format_validation_error(exc: ValidationError, header: str, model: type[BaseM
             section = _submodel(model, parts[:-1])
             allowed = list(section.model_fields) if section is not None else []
             hint = difflib.get_close_matches(str(parts[-1]), allowed, n=1)
-            problems.append(f"unknown key '{loc}'" + (f" (did you mean '{hint[0]}'?)" if hint else "")
+            problems.append(f"unknown key {show(loc)}" + (f" (did you mean '{hint[0]}'?)" if hint else "")
                             + (f"; allowed keys here: {', '.join(allowed)}" if allowed else ""))
             continue
         message = err["msg"].removeprefix("Value error, ")
@@ -87,7 +90,7 @@ def format_validation_error(exc: ValidationError, header: str, model: type[BaseM
         field = _field(model, parts)
         description = field.description if field is not None and field.description else ""
         got = f" (got {_value_text(err['input'])})" if "input" in err and not isinstance(err["input"], dict) else ""
-        where = f"'{loc}'" if loc else "file"
+        where = show(loc) if loc else "file"
         meaning = f"; {loc.split('.')[-1]} is the {description}" if description else ""
         problems.append(f"{where}: {message}{got}{meaning}")
     if not problems:

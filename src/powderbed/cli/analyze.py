@@ -9,11 +9,11 @@ from pydantic import ValidationError
 
 
 def _options_error(exc: ValidationError) -> str:
-    lines = []
-    for err in exc.errors():
-        field = ".".join(str(p) for p in err["loc"]) or "options"
-        lines.append(f"--{field.replace('_', '-')}: {err['msg']}")
-    return "; ".join(lines)
+    from powderbed.analysis.layer import AnalysisOptions
+    from powderbed.errors import format_validation_error
+
+    return format_validation_error(exc, "analysis options", AnalysisOptions,
+                                   key_name=lambda key: "--" + key.replace("_", "-"))
 
 
 @click.command("analyze")
