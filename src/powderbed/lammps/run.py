@@ -29,7 +29,9 @@ from powderbed.lammps.deck import (DATA_FILE, DECK_FILE, FINAL_DUMP, RESTART_FIL
 from powderbed.lammps.model import required_packages
 from powderbed.lammps.runtime import LammpsResult, LammpsRuntime, find_runtime, require_packages, run_lammps
 from powderbed.scenarios.rundir import FINAL, FINAL_VTK, LOG, SNAPSHOTS, RunDir, RunDirError
-from powderbed.scenarios.spreading import LOG_COLUMNS, RunInterrupted, generate_powder, run_metadata, time_step
+from powderbed.scenarios.mass_balance import mass_balance
+from powderbed.scenarios.spreading import (LOG_COLUMNS, RunInterrupted, generate_powder, removal_bounds, run_metadata,
+                                           time_step)
 
 #: files LAMMPS itself writes into the run directory (recorded in the manifest before it runs)
 LAMMPS_OUTPUTS = (*RESTART_FILES, "lammps/log.lammps", FINAL_DUMP, RESUME_DECK_FILE)
@@ -281,6 +283,20 @@ def run_spreading_lammps(cfg: ScenarioConfig | None, run_dir: str | os.PathLike,
     return _finish(cfg, plan, run, metadata, wall, monitor, result.version, ranks)
 
 
+def _final_balance(cfg: ScenarioConfig, plan: SpreadingPlan, frame: ParticleFrame, psd_sample: dict):
+    """The mass balance of the final state (powderbed.scenarios.mass_balance).
+
+    LAMMPS deletes particles only past x = L (fix evaporate), so every particle missing from the
+    final dump left there; particles behind x = 0 or below the substrate are still in the dump and
+    are classified by the native engine's removal bounds.  (Over time the balance is not in
+    log.csv: that needs per-region atom counts in the thermo output.)
+    """
+    held_volume = float(np.sum(4.0 / 3.0 * np.pi * frame.radii**3))
+    deleted = [psd_sample["count"] - len(frame), psd_sample["solid_volume_mm3"] * 1e-9 - held_volume]
+    return mass_balance(frame.positions, frame.radii, plan.blade_front(plan.end_step * plan.dt), plan.blade_thickness,
+                        *removal_bounds(cfg, 0.5e-6 * psd_sample["d_max_um"]), {"x_max": deleted})
+
+
 def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run: RunDir, metadata: dict, wall: float,
             monitor: _ThermoMonitor, version: str, ranks: int) -> dict:
     run_dir = run.path
@@ -314,6 +330,7 @@ def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run: RunDir, metadata: dic
         "dt_over_rayleigh_time": plan.dt / material.rayleigh_time(r_min),
         "dt_over_hertz_contact_time": plan.dt / material.hertz_contact_time(r_min, r_min, plan.blade_velocity),
         "blade_x_final_mm": plan.blade_front(plan.end_step * plan.dt) * 1e3,
+        "mass_balance": _final_balance(cfg, plan, frame, metadata["psd_sample"]).to_dict(),
         "threads": ranks,
         **engine,
         **{k: metadata[k] for k in ("seed", "bond_number", "bond_reference_diameter_um", "bond_reference",
