@@ -192,9 +192,9 @@ def test_analyze_command_writes_results_and_rejects_bad_windows(layer, tmp_path)
     assert "phi =" in result.output and str(out) in result.output
     doc = json.loads((out / "metrics.json").read_text())
     assert len(doc["strips"]) == 2 and doc["options"]["strip_length_mm"] == 0.5
-    bad = runner.invoke(main, ["analyze", str(path), "-o", str(out), "--window-x-mm", "5", "6"])
+    bad = runner.invoke(main, ["analyze", str(path), "-o", str(out), "--window-x-mm", "5", "6", "--force"])
     assert bad.exit_code == 2 and "is not inside the box" in bad.output and "Traceback" not in bad.output
-    bad = runner.invoke(main, ["analyze", str(path), "-o", str(out), "--grid-um", "-1"])
+    bad = runner.invoke(main, ["analyze", str(path), "-o", str(out), "--grid-um", "-1", "--force"])
     assert bad.exit_code == 2 and "--grid-um" in bad.output
 
 

@@ -60,5 +60,5 @@ def options_for(frame: ParticleFrame, **given: Any) -> tuple[AnalysisOptions, st
         recorded_gap = frame.metadata.get("gap_um")
         valid_gap = isinstance(recorded_gap, (int, float)) and not isinstance(recorded_gap, bool) and recorded_gap > 0
         defaults = {"gap_um": float(recorded_gap)} if valid_gap else {}
-        source = "SPEC 4 defaults" + (" and the gap recorded in the file" if valid_gap else "")
+        source = "SPEC defaults" + (" and the gap recorded in the file" if valid_gap else "")
     return AnalysisOptions(**{**defaults, **chosen}), source
