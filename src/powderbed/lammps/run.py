@@ -28,7 +28,7 @@ from powderbed.lammps.deck import (DATA_FILE, DECK_FILE, FINAL_DUMP, RESTART_FIL
                                    SNAPSHOT_DUMP, THERMO_COLUMNS, SpreadingPlan, build_deck, plan_from_config)
 from powderbed.lammps.model import required_packages
 from powderbed.lammps.runtime import LammpsResult, LammpsRuntime, find_runtime, require_packages, run_lammps
-from powderbed.scenarios.rundir import FINAL, FINAL_VTK, LOG, SNAPSHOTS, RunDir, RunDirError
+from powderbed.scenarios.rundir import FINAL, FINAL_VTK, LOG, SNAPSHOTS, RunDir, RunDirError, run_summary
 from powderbed.scenarios.mass_balance import mass_balance
 from powderbed.scenarios.spreading import (LOG_COLUMNS, RunInterrupted, generate_powder, removal_bounds, run_metadata,
                                            time_step)
@@ -316,26 +316,9 @@ def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run: RunDir, metadata: dic
         write_vtu(frame, run_dir / FINAL_VTK)
     if plan.snapshot_every:
         _convert_snapshots(run, plan, frame.metadata)
-    material = plan.material
-    r_min = float(plan.min_radius)
-    summary = {
-        "n_particles_initial": n_initial,
-        "n_particles": len(frame),
-        "removed_count": n_initial - len(frame),
-        "steps": plan.end_step,
-        "simulated_time_s": plan.end_step * plan.dt,
-        "wall_time_s": wall,
-        "particle_steps_per_s": monitor.particle_steps() / wall if wall > 0 else math.nan,
-        "dt_s": plan.dt,
-        "dt_over_rayleigh_time": plan.dt / material.rayleigh_time(r_min),
-        "dt_over_hertz_contact_time": plan.dt / material.hertz_contact_time(r_min, r_min, plan.blade_velocity),
-        "blade_x_final_mm": plan.blade_front(plan.end_step * plan.dt) * 1e3,
-        "mass_balance": _final_balance(cfg, plan, frame, metadata["psd_sample"]).to_dict(),
-        "threads": ranks,
-        **engine,
-        **{k: metadata[k] for k in ("seed", "bond_number", "bond_reference_diameter_um", "bond_reference",
-                                    "powderbed_version", "psd_sample")},
-        "files": {"config": "config.toml", "final": "final.h5", "log": "log.csv", "lammps_deck": DECK_FILE,
-                  "lammps_log": "lammps/log.lammps", **({"final_vtk": "final.vtu"} if cfg.output.vtk else {})},
-    }
+    summary = run_summary(cfg, metadata, n_particles=len(frame), removed=n_initial - len(frame), steps=plan.end_step,
+                          dt=plan.dt, wall_s=wall, particle_steps=monitor.particle_steps(),
+                          blade_x_m=plan.blade_front(plan.end_step * plan.dt), threads=ranks,
+                          files={"lammps_deck": DECK_FILE, "lammps_log": "lammps/log.lammps"},
+                          mass_balance=_final_balance(cfg, plan, frame, metadata["psd_sample"]).to_dict(), **engine)
     return run.write_summary(summary)

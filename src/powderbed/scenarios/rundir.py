@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -286,3 +287,36 @@ class RunDir:
             folders.append(self.path / SNAPSHOTS)
         return [p for folder in folders for p in remove_stale_temporaries(folder)]
 
+
+
+def run_summary(cfg: ScenarioConfig, metadata: dict, *, n_particles: int, removed: int, steps: int, dt: float,
+                wall_s: float, particle_steps: float, blade_x_m: float, threads: int,
+                files: dict[str, str] | None = None, **extra: Any) -> dict[str, Any]:
+    """The ``summary.json`` of a finished run: the same keys whatever the engine, plus the engine's ``extra``.
+
+    ``metadata``: the run's provenance (``run_metadata``: seed, Bo, d_ref, version, PSD sample);
+    ``particle_steps``: particles x steps summed over the run (for the throughput);
+    ``blade_x_m``: the blade's front face at the end; ``files``: more files than the common ones.
+    """
+    material = cfg.material.to_material()
+    r_min = 0.5e-6 * metadata["psd_sample"]["d_min_um"]  # the smallest particle generated, which set dt
+    return {
+        "n_particles_initial": metadata["psd_sample"]["count"],
+        "n_particles": n_particles,
+        "removed_count": removed,
+        "steps": steps,
+        "simulated_time_s": steps * dt,
+        "wall_time_s": wall_s,
+        "particle_steps_per_s": particle_steps / wall_s if wall_s > 0 else math.nan,
+        "dt_s": dt,
+        "dt_over_rayleigh_time": dt / material.rayleigh_time(r_min),
+        "dt_over_hertz_contact_time": dt / material.hertz_contact_time(
+            r_min, r_min, cfg.phases.blade_velocity_mm_s * 1e-3),
+        "blade_x_final_mm": blade_x_m * 1e3,
+        "threads": threads,
+        **{k: metadata[k] for k in ("seed", "bond_number", "bond_reference_diameter_um", "bond_reference",
+                                    "powderbed_version", "psd_sample")},
+        **extra,
+        "files": {"config": CONFIG, "final": FINAL, "log": LOG,
+                  **({"final_vtk": FINAL_VTK} if cfg.output.vtk else {}), **(files or {})},
+    }

@@ -36,7 +36,8 @@ from powderbed.psd import sample_solid_volume, summarize
 from powderbed.scenarios.checkpoint import read_checkpoint, write_checkpoint
 from powderbed.scenarios.generation import place_without_overlap
 from powderbed.scenarios.mass_balance import LOG_COLUMNS as BALANCE_COLUMNS, mass_balance
-from powderbed.scenarios.rundir import FINAL, FINAL_VTK, LOG, SNAPSHOTS, RunDir, RunDirError  # noqa: F401
+from powderbed.scenarios.rundir import (FINAL, FINAL_VTK, LOG, SNAPSHOTS, RunDir, RunDirError,  # noqa: F401
+                                        run_summary)
 
 PHASES = ("deposition", "spreading", "relaxation")
 LOG_COLUMNS = ("step", "time_s", "phase", "blade_x_mm", "n_particles", "removed", "kinetic_energy_J",
@@ -392,29 +393,10 @@ def _finish(cfg: ScenarioConfig, sim, run: RunDir, metadata: dict, wall: float, 
     if cfg.output.vtk:
         from powderbed.io.vtk import write as write_vtu
         write_vtu(frame, run_dir / FINAL_VTK)
-    material = cfg.material.to_material()
-    r_min = 0.5e-6 * metadata["psd_sample"]["d_min_um"]  # the smallest particle generated, which set dt
-    initial = metadata["psd_sample"]["count"]
-    summary = {
-        "n_particles_initial": initial,
-        "n_particles": sim.n_particles,
-        "removed_count": sim.removed_count,
-        "steps": sim.step_count,
-        "simulated_time_s": sim.step_count * sim.dt,
-        "wall_time_s": wall,
-        "particle_steps_per_s": _particle_steps(run_dir / "log.csv") / wall if wall > 0 else math.nan,
-        "dt_s": sim.dt,
-        "dt_over_rayleigh_time": sim.dt / material.rayleigh_time(r_min),
-        "dt_over_hertz_contact_time": sim.dt / material.hertz_contact_time(
-            r_min, r_min, cfg.phases.blade_velocity_mm_s * 1e-3),
-        "blade_x_final_mm": schedule.blade_x(sim.step_count) * 1e3,
-        "mass_balance": balance.to_dict(),
-        "threads": sim.threads,
-        **{k: metadata[k] for k in ("seed", "bond_number", "bond_reference_diameter_um", "bond_reference",
-                                    "powderbed_version", "psd_sample")},
-        "files": {"config": "config.toml", "final": "final.h5", "log": "log.csv",
-                  **({"final_vtk": "final.vtu"} if cfg.output.vtk else {})},
-    }
+    summary = run_summary(cfg, metadata, n_particles=sim.n_particles, removed=sim.removed_count,
+                          steps=sim.step_count, dt=sim.dt, wall_s=wall, particle_steps=_particle_steps(run_dir / LOG),
+                          blade_x_m=schedule.blade_x(sim.step_count), threads=sim.threads,
+                          mass_balance=balance.to_dict())
     return run.write_summary(summary)
 
 
