@@ -84,7 +84,7 @@ def _quasi_static_sweep(xis, prm):
     """Normal force on i along a prescribed overlap path, history carried."""
     flags, a, forces, necks = 0, 0.0, [], []
     for xi in xis:
-        out = contact_force(0.0, 0.0, 1.0, xi, 0.0, 0.0, 0.0, R_EFF, True, prm, 0.0, 0.0, 0.0, 0.0, flags, a)
+        out = contact_force(0.0, 0.0, 1.0, xi, 0.0, 0.0, 0.0, R_EFF, True, prm, 0.0, 0.0, 0.0, 0.0, flags, a, math.inf)
         forces.append(out[2])
         flags, a = out[9], out[10]
         necks.append(bool(flags & FLAG_NECK))

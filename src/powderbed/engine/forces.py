@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from powderbed.engine.laws import contact_force
+from powderbed.engine.laws import P_OVERLAP_LIMIT, contact_force, damping_cap, overlap_beyond_equilibrium, wall_damping_cap
 from powderbed.engine.neighbours import minimum_image
 from powderbed.engine.walls import KIND_BLADE, wall_contact
 
@@ -38,7 +38,7 @@ def scratch_width(row_start) -> int:
 
 
 @njit(cache=True, fastmath=FAST, error_model="numpy", forceinline=True)
-def dry_contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, prm, dt, sx, sy, sz, flags):
+def dry_contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, prm, dt, sx, sy, sz, flags, damp_cap):
     """``laws.contact_force`` without cohesion (same arguments and results, less the JKR radius).
 
     A function of its own that LLVM inlines (``forceinline``), not numba (``inline``): a
@@ -48,7 +48,7 @@ def dry_contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, prm, dt, sx, sy, sz, fl
     which the stability guard reports).
     """
     fx, fy, fz, tx, ty, tz, sx, sy, sz, flags, _ = contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, False, prm, dt,
-                                                                 sx, sy, sz, flags, 0.0)
+                                                                 sx, sy, sz, flags, 0.0, damp_cap)
     return fx, fy, fz, tx, ty, tz, sx, sy, sz, flags
 
 
@@ -67,7 +67,8 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
 
     ``reach_extra``: interaction range beyond contact (m), D_max when cohesive else 0.
     ``worst_overlap[c]`` receives the largest xi / min(R_i, R_j) above ``overlap_limit``
-    met by chunk c (0 if none).
+    met by chunk c (0 if none); with cohesion xi is counted beyond the pair's adhesive
+    equilibrium overlap (``laws.overlap_beyond_equilibrium``).
     """
     px = 1 if periodic[0] else 0
     py = 1 if periodic[1] else 0
@@ -130,7 +131,7 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
                 vz = kin[i, 6] - kin[j, 6] - (wx * ny - wy * nx)
                 (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl) = dry_contact_force(
                     nx, ny, nz, overlap, vx, vy, vz, ri * rj * dist * w, prm, dt,
-                    spring[0, k], spring[1, k], spring[2, k], flags[k])
+                    spring[0, k], spring[1, k], spring[2, k], flags[k], damping_cap(prm, ri * ri * ri, rj * rj * rj))
                 spring[0, k] = sx
                 spring[1, k] = sy
                 spring[2, k] = sz
@@ -210,6 +211,7 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
         wix = kin[i, 7]
         wiy = kin[i, 8]
         wiz = kin[i, 9]
+        ri3 = ri * ri * ri
         fix = 0.0
         fiy = 0.0
         fiz = 0.0
@@ -251,7 +253,7 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
             r_eff = ri * rj / r_sum
             (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl, a) = contact_force(
                 nx, ny, nz, overlap, vx, vy, vz, r_eff, cohesive, prm, dt,
-                spring[0, p], spring[1, p], spring[2, p], flags[p], radius_jkr[p])
+                spring[0, p], spring[1, p], spring[2, p], flags[p], radius_jkr[p], damping_cap(prm, ri3, rj * rj * rj))
             spring[0, p] = sx
             spring[1, p] = sy
             spring[2, p] = sz
@@ -276,8 +278,12 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
             fb[j, 4] -= arm_j * cy
             fb[j, 5] -= arm_j * cz
             r_min = ri if ri < rj else rj
-            if overlap > overlap_limit * r_min and overlap / r_min > worst:
-                worst = overlap / r_min
+            if overlap > overlap_limit * r_min:
+                # a cohesive contact rests at its adhesive equilibrium overlap (2-2.6 % of the
+                # radius for the smallest particles): the guard measures what lies beyond it
+                excess = overlap_beyond_equilibrium(overlap, r_eff, prm) if cohesive else overlap
+                if excess / r_min > worst:
+                    worst = excess / r_min
         fb[i, 0] += fix
         fb[i, 1] += fiy
         fb[i, 2] += fiz
@@ -293,7 +299,8 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
     """Force and torque (6-tuple) of all walls on particle i, updating its wall history.
 
     ``cohesive_material`` (a compile-time constant where called) gates ``wall_cohesive``.
-    Returns (fx, fy, fz, tx, ty, tz, worst) with worst = largest xi / R_i met.
+    Returns (fx, fy, fz, tx, ty, tz, worst) with worst = largest xi / R_i above the guard's
+    limit (beyond the adhesive equilibrium for a cohesive wall), 0 if none.
     """
     fx = 0.0
     fy = 0.0
@@ -337,7 +344,7 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
         (gx, gy, gz, tx, ty, tz, sx, sy, sz, fl, a) = contact_force(
             nx, ny, nz, overlap, vx, vy, vz, r, cohesive, prm, dt,
             wall_spring[i, w, 0], wall_spring[i, w, 1], wall_spring[i, w, 2], wall_flags[i, w],
-            wall_radius_jkr[i, w])
+            wall_radius_jkr[i, w], wall_damping_cap(prm, r * r * r))
         wall_spring[i, w, 0] = sx
         wall_spring[i, w, 1] = sy
         wall_spring[i, w, 2] = sz
@@ -349,8 +356,10 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
         qx -= r * (ny * tz - nz * ty)
         qy -= r * (nz * tx - nx * tz)
         qz -= r * (nx * ty - ny * tx)
-        if overlap / r > worst:
-            worst = overlap / r
+        if overlap > prm[P_OVERLAP_LIMIT] * r:  # rare: the cube root of the equilibrium only then
+            excess = overlap_beyond_equilibrium(overlap, r, prm) if cohesive else overlap
+            if excess / r > worst:
+                worst = excess / r
     return fx, fy, fz, qx, qy, qz, worst
 
 

@@ -32,7 +32,19 @@ P_HAMAKER = 8  # Hamaker constant A_H (J)
 P_JKR_C = 9  # c = sqrt(4 pi gamma / E*) of the JKR relation (m^0.5)
 P_JKR_FORCE = 10  # 4 sqrt(pi gamma E*): F_JKR = P_JKR_FORCE a^1.5 (N / m^1.5)
 P_VDW_CONTACT = 11  # A_H / (6 D_min^2): the van der Waals force in contact per R* (N/m)
-N_PARAMETERS = 12
+P_DAMPING_CAP = 12  # kappa rho 4/3 pi / dt: the dashpot cap is this x R_i^3 R_j^3 / (R_i^3 + R_j^3) (kg/(m^3 s))
+P_XI_EQ = 13  # xi_eq / R*^(1/3): the adhesive equilibrium overlap is this x R*^(1/3) (m^(2/3)); 0 without cohesion
+P_OVERLAP_LIMIT = 14  # the overlap guard's fraction of the radius (read where the guard is evaluated)
+N_PARAMETERS = 15
+
+#: The largest damping rate c / m_c (times dt) a dashpot gets: kappa of ``damping_cap``. An
+#: explicit step damps a contact stably only while c dt / m_c stays below about 1; the Hertz
+#: and Mindlin dashpots of the smallest particles exceed that at the default dt (c ~ R^1.5,
+#: m ~ R^3), so there the coefficient is capped at kappa m_c / dt (docs/engine.md).
+DAMPING_RATE_LIMIT = 0.35
+#: effective mass of the tangential (sliding + rolling) motion of two solid spheres that can
+#: spin, as a fraction of m_eff: 1 / m_t = (1 + R^2 m / I)(1/m_i + 1/m_j) = 3.5 / m_eff
+TANGENTIAL_MASS_FRACTION = 2.0 / 7.0
 
 # contact-history flag bits
 FLAG_TOUCH = 1  # the pair overlapped at the last evaluation (tangential spring valid)
@@ -43,10 +55,19 @@ JKR_MAX_ITERATIONS = 80
 #: remaining error is far smaller (and at most this size at the pull-off fold, where it is linear)
 JKR_RELATIVE_TOLERANCE = 1e-7
 SIX_POW_MINUS_THIRD = 6.0 ** (-1.0 / 3.0)
+#: Zero-load equilibrium of SPEC 2.1 + 2.3 + 2.4 (Hertz against JKR plus the in-contact van der
+#: Waals force 4 pi gamma R*) in the units a_0 (contact radius) and a_0^2 / R* (overlap), where
+#: the laws are universal: xi~ = a~^2 - 2/3 sqrt(a~), 4/3 xi~^1.5 = 4/3 a~^1.5 + 4/9.
+ADHESIVE_EQUILIBRIUM_RADIUS = 1.6270439011852555
+ADHESIVE_EQUILIBRIUM_OVERLAP = 1.7969009827360534
 
 
-def law_parameters(material: Material) -> np.ndarray:
-    """Flat parameter vector of the contact laws for ``material`` (indices ``P_*``)."""
+def law_parameters(material: Material, dt: float | None = None, overlap_limit: float = math.inf) -> np.ndarray:
+    """Flat parameter vector of the contact laws for ``material`` (indices ``P_*``).
+
+    ``dt`` (s) sets the dashpot cap (``P_DAMPING_CAP``); None leaves the dashpots uncapped.
+    ``overlap_limit``: the overlap guard's fraction of the smaller radius.
+    """
     p = np.zeros(N_PARAMETERS)
     p[P_E_STAR] = material.effective_modulus
     p[P_G_STAR] = material.effective_shear_modulus
@@ -61,19 +82,86 @@ def law_parameters(material: Material) -> np.ndarray:
     p[P_JKR_C] = math.sqrt(4.0 * math.pi * gamma / e_star)
     p[P_JKR_FORCE] = 4.0 * math.sqrt(math.pi * gamma * e_star)
     p[P_VDW_CONTACT] = material.hamaker_constant / (6.0 * material.vdw_min_distance**2)
+    p[P_DAMPING_CAP] = (DAMPING_RATE_LIMIT * material.density * 4.0 / 3.0 * math.pi / dt) if dt else math.inf
+    p[P_XI_EQ] = ADHESIVE_EQUILIBRIUM_OVERLAP * (9.0 * math.pi * gamma / e_star) ** (2.0 / 3.0)
+    p[P_OVERLAP_LIMIT] = overlap_limit
     return p
 
 
+def adhesive_equilibrium_overlap(r_eff: float, gamma: float, e_star: float) -> float:
+    """Overlap (m) at which a resting cohesive contact carries no load, SPEC 2.1 + 2.3 + 2.4:
+    ADHESIVE_EQUILIBRIUM_OVERLAP x a_0^2 / R* (0 without cohesion). E.g. 2.0 % of the radius
+    for two 12 um particles at gamma = 0.5 mJ/m^2, 2.6 % for one on a wall."""
+    if gamma <= 0:
+        return 0.0
+    a0 = (9.0 * math.pi * gamma * r_eff * r_eff / e_star) ** (1.0 / 3.0)
+    return ADHESIVE_EQUILIBRIUM_OVERLAP * a0 * a0 / r_eff
+
+
+#: dt x the angular frequency of the stiffest contact mode may not exceed this (measured: a
+#: bonded 12 um sphere on a wall settles at 0.97 and gains energy at 1.16, with the capped dashpot)
+STABLE_OMEGA_DT = 1.0
+
+
+def largest_stable_time_step(material: Material, r_min: float, max_overlap_fraction: float) -> float:
+    """Largest dt (s) for which every contact of the smallest particle (radius ``r_min``, m)
+    integrates stably, dashpots capped: STABLE_OMEGA_DT / omega of its stiffest mode, the
+    Mindlin spring on a wall (R* = R, tangential mass 2/7 m) at the deepest overlap the guard
+    allows, the adhesive equilibrium plus ``max_overlap_fraction`` x R. About 2 x the
+    default dt (0.2 t_R) for the SPEC material at any gamma."""
+    xi = adhesive_equilibrium_overlap(r_min, material.surface_energy, material.effective_modulus)
+    xi += max_overlap_fraction * r_min
+    k_t = 8.0 * material.effective_shear_modulus * math.sqrt(r_min * xi)
+    m_t = TANGENTIAL_MASS_FRACTION * material.particle_mass(r_min)
+    return STABLE_OMEGA_DT / math.sqrt(k_t / m_t)
+
+
+def adhesion_energy_bound(r_eff, gamma: float, e_star: float, d_min: float):
+    """Upper bound (J) of the energy one cohesive contact can release as it forms, SPEC 2.3 + 2.4:
+    the largest attraction (at the equilibrium, 3.21 x 9 pi gamma R*) times the equilibrium
+    overlap, plus the van der Waals work from D_max to contact, 4 pi gamma R* D_min. Works on
+    arrays of ``r_eff`` (m) too."""
+    r_eff = np.asarray(r_eff, dtype=np.float64)
+    if gamma <= 0:
+        return np.zeros_like(r_eff)
+    a0 = np.cbrt(9.0 * math.pi * gamma * r_eff * r_eff / e_star)
+    f0 = 9.0 * math.pi * gamma * r_eff
+    attraction = (4.0 / 3.0 * ADHESIVE_EQUILIBRIUM_RADIUS**1.5 + 4.0 / 9.0) * f0
+    return attraction * ADHESIVE_EQUILIBRIUM_OVERLAP * a0 * a0 / r_eff + 4.0 * math.pi * gamma * r_eff * d_min
+
+
 @njit(cache=True, inline="always")
-def hertz_normal_force(xi, xi_dot, sqrt_r_xi, e_star, a_n):
+def overlap_beyond_equilibrium(xi, r_eff, prm):
+    """Overlap beyond the adhesive equilibrium of the pair (m): what the overlap guard measures."""
+    return xi - prm[P_XI_EQ] * np.cbrt(r_eff)
+
+
+@njit(cache=True, inline="always")
+def damping_cap(prm, r_i3, r_j3):
+    """Largest normal dashpot coefficient (kg/s) of a pair with radii cubed ``r_i3``, ``r_j3``
+    (m^3): kappa m_eff / dt with m_eff = rho 4/3 pi R_i^3 R_j^3 / (R_i^3 + R_j^3)."""
+    return prm[P_DAMPING_CAP] * (r_i3 * r_j3 / (r_i3 + r_j3))
+
+
+@njit(cache=True, inline="always")
+def wall_damping_cap(prm, r_i3):
+    """``damping_cap`` of a particle on a wall (m_eff = m_i) (kg/s)."""
+    return prm[P_DAMPING_CAP] * r_i3
+
+
+@njit(cache=True, inline="always")
+def hertz_normal_force(xi, xi_dot, sqrt_r_xi, e_star, a_n, cap=math.inf):
     """Hertz visco-elastic normal force magnitude (N), SPEC 2.1; never attractive.
 
     F = max(0, rho_H xi^1.5 + 1.5 A_n rho_H sqrt(xi) xi_dot), rho_H = 4/3 E* sqrt(R*),
-    written as 4/3 E* sqrt(R* xi) (xi + 1.5 A_n xi_dot). ``xi`` > 0 overlap (m),
-    ``xi_dot`` its rate (m/s), ``sqrt_r_xi`` = sqrt(R* xi) (m), shared with the
+    written as 4/3 E* sqrt(R* xi) xi + eta_n xi_dot with the dashpot coefficient
+    eta_n = 2 A_n E* sqrt(R* xi) (kg/s), capped at ``cap`` (see ``damping_cap``). ``xi`` > 0
+    overlap (m), ``xi_dot`` its rate (m/s), ``sqrt_r_xi`` = sqrt(R* xi) (m), shared with the
     tangential law.
     """
-    f = 4.0 / 3.0 * e_star * sqrt_r_xi * (xi + 1.5 * a_n * xi_dot)
+    eta = 2.0 * a_n * e_star * sqrt_r_xi
+    eta = eta if eta < cap else cap
+    f = 4.0 / 3.0 * e_star * sqrt_r_xi * xi + eta * xi_dot
     return f if f > 0.0 else 0.0
 
 
@@ -171,7 +259,7 @@ def vdw_force(xi, r_eff, hamaker, d_min, d_max):
 
 @njit(cache=True, inline="always")
 def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
-                  sx, sy, sz, flags, a_prev):
+                  sx, sy, sz, flags, a_prev, damp_cap):
     """Total force of one contact on particle i (SPEC 2.1-2.4).
 
     Args:
@@ -185,6 +273,8 @@ def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
         sx, sy, sz: stored tangential spring displacement (m).
         flags: history bits (FLAG_TOUCH, FLAG_NECK).
         a_prev: JKR contact radius at the previous evaluation (m), 0 if none.
+        damp_cap: largest normal dashpot coefficient (kg/s), ``damping_cap``; the
+            tangential dashpot is capped at TANGENTIAL_MASS_FRACTION x damp_cap.
 
     Returns:
         (fx, fy, fz, tx, ty, tz, sx, sy, sz, flags, a): total force on i (N), its tangential
@@ -197,7 +287,7 @@ def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
     if xi > 0.0:
         v_n = vx * nx + vy * ny + vz * nz
         sqrt_rxi = math.sqrt(r_eff * xi)
-        f_hertz = hertz_normal_force(xi, -v_n, sqrt_rxi, prm[P_E_STAR], prm[P_A_N])
+        f_hertz = hertz_normal_force(xi, -v_n, sqrt_rxi, prm[P_E_STAR], prm[P_A_N], damp_cap)
         fn = f_hertz
         # tangential relative velocity
         vtx = vx - v_n * nx
@@ -231,15 +321,17 @@ def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
         sz += vtz * dt
         k_t = 8.0 * prm[P_G_STAR] * sqrt_rxi
         eta_t = prm[P_A_T] * sqrt_rxi
+        cap_t = TANGENTIAL_MASS_FRACTION * damp_cap
+        eta_t = eta_t if eta_t < cap_t else cap_t
         tx = -k_t * sx - eta_t * vtx
         ty = -k_t * sy - eta_t * vty
         tz = -k_t * sz - eta_t * vtz
-        cap = prm[P_MU] * f_hertz
+        f_cap = prm[P_MU] * f_hertz
         t2 = tx * tx + ty * ty + tz * tz
-        if t2 > cap * cap:
+        if t2 > f_cap * f_cap:
             # sliding: the force is scaled onto the cap (by cap / |F_t|) and the spring
             # alone sits exactly on it: s = -F_t,capped / k_t (one division for both)
-            w = cap / (math.sqrt(t2) * k_t)
+            w = f_cap / (math.sqrt(t2) * k_t)
             sx = -tx * w
             sy = -ty * w
             sz = -tz * w

@@ -33,7 +33,13 @@ from powderbed.engine.integrator import (
     compute_forces,
     kinetic_energy,
 )
-from powderbed.engine.laws import FLAG_NECK, jkr_pull_off_overlap, law_parameters
+from powderbed.engine.laws import (
+    FLAG_NECK,
+    adhesion_energy_bound,
+    jkr_pull_off_overlap,
+    largest_stable_time_step,
+    law_parameters,
+)
 from powderbed.engine.state import ParticleArrays
 from powderbed.engine.walls import BladeWall, PlaneWall, wall_arrays, walls_from_arrays
 from powderbed.io.frame import Box, ParticleFrame
@@ -42,6 +48,10 @@ from powderbed.materials import GRAVITY, Material
 logger = logging.getLogger("powderbed.engine")
 
 STATE_FORMAT = "powderbed.engine.state/1"
+#: bonds per particle in the energy guard's adhesion budget (half of twelve neighbours, plus margin for walls)
+BONDS_PER_PARTICLE = 7
+#: arrays of the Verlet list held in a state (the rest is derived from them)
+LIST_STATE_KEYS = ("row_start", "neighbours", "spring", "flags", "radius_jkr")
 
 #: with threads=None, one thread per this many particles (at most all numba threads)
 PARTICLES_PER_THREAD = 2000
@@ -136,16 +146,18 @@ class Simulation:
         if not energy_growth_limit > 1:
             raise ValueError(f"energy_growth_limit = {energy_growth_limit!r} must exceed 1")
         self.energy_growth_limit = float(energy_growth_limit)
-        self._prm = law_parameters(self._material)
         self._p = ParticleArrays.empty(0)
         self._walls: list[PlaneWall | BladeWall] = []
         self._wall_kind, self._wall_geometry, self._wall_velocity, self._wall_cohesion = wall_arrays([])
         self._removal_lo = np.full(3, -np.inf)
         self._removal_hi = np.full(3, np.inf)
         self._next_id = 0
-        self.time = 0.0
+        self._time_origin = 0.0  # time (s) at step _step_origin; time = origin + steps since x dt
+        self._step_origin = 0
         self.step_count = 0
         self.removed_count = 0
+        #: particles removed through each bound: {"x_min", "x_max", ..., "z_max"} -> [count, solid volume (m^3)]
+        self.removed_by_bound = {f"{a}_{side}": [0, 0.0] for a in "xyz" for side in ("min", "max")}
         self.rebuild_count = 0  # neighbour-list builds so far (diagnostic)
         self._pending_history = None
         self._forces_valid = False
@@ -192,7 +204,26 @@ class Simulation:
     def dt(self, value: float) -> None:
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ValueError(f"dt = {value!r} must be a positive time step in s")
+        if self._dt is not None:
+            self.time = self.time  # rebase: the steps so far keep their old dt
         self._dt = float(value)
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s): a function of the step count (the same however the steps were
+        split into calls, so that a resumed run keeps bit-identical times)."""
+        steps = self.step_count - self._step_origin
+        return self._time_origin + steps * self._dt if steps else self._time_origin
+
+    @time.setter
+    def time(self, value: float) -> None:
+        self._time_origin = float(value)
+        self._step_origin = self.step_count
+
+    @property
+    def _prm(self) -> np.ndarray:
+        """Contact-law parameter vector for the material and the time step (dashpot cap)."""
+        return law_parameters(self._material, self._dt, self.max_overlap_fraction)
 
     @property
     def gravity(self) -> np.ndarray:
@@ -201,7 +232,6 @@ class Simulation:
     def set_surface_energy(self, gamma: float) -> None:
         """Switch cohesion: set the surface energy gamma (J/m^2); 0 removes JKR necks and vdW."""
         self._material = self._material.with_surface_energy(float(gamma))
-        self._prm = law_parameters(self._material)
         self._invalidate_list()
         if gamma == 0:
             clear = np.uint8(~FLAG_NECK & 0xFF)
@@ -383,9 +413,19 @@ class Simulation:
         """Remove escaped particles, sort by cell, rebuild the Verlet list, carry history over."""
         self._invalidate_list()
         p = self._p
-        inside = np.all((p.positions >= self._removal_lo) & (p.positions <= self._removal_hi), axis=1)
+        below = p.positions < self._removal_lo
+        above = p.positions > self._removal_hi
+        inside = ~np.any(below | above, axis=1)
         if not inside.all():
             self.removed_count += int((~inside).sum())
+            volume = 4.0 / 3.0 * np.pi * p.radii**3
+            # each particle is counted once, at the first bound it crossed in the order x, y, z
+            first = np.argmax(below | above, axis=1)
+            for k in np.flatnonzero(~inside):
+                d = int(first[k])
+                key = f"{'xyz'[d]}_{'min' if below[k, d] else 'max'}"
+                self.removed_by_bound[key][0] += 1
+                self.removed_by_bound[key][1] += float(volume[k])
             p = p.take(inside)
         if self._skin is None:
             self._skin = DEFAULT_SKIN_PER_DIAMETER * float(2.0 * p.radii.mean()) if len(p) else 1e-6
@@ -418,9 +458,15 @@ class Simulation:
                                box_len)
         self._pending_history = None
         self.rebuild_count += 1
-        self._list = {"row_start": row_start, "neighbours": nbr, "spring": spring, "flags": flags,
-                      "radius_jkr": radius_jkr, "reach": reach,
-                      "owner": np.repeat(np.arange(len(p), dtype=nbr.dtype), np.diff(row_start))}
+        self._install_list({"row_start": row_start, "neighbours": nbr, "spring": spring, "flags": flags,
+                            "radius_jkr": radius_jkr}, reach)
+
+    def _install_list(self, arrays: dict, reach: float) -> None:
+        """Make ``arrays`` (LIST_STATE_KEYS) the Verlet list, with the derived work split."""
+        row_start = arrays["row_start"]
+        self._list = dict(arrays, reach=reach,
+                          owner=np.repeat(np.arange(len(self._p), dtype=arrays["neighbours"].dtype),
+                                          np.diff(row_start)))
         self._split_work()
 
     def _split_work(self) -> None:
@@ -449,10 +495,18 @@ class Simulation:
                               p.wall_spring, p.wall_flags, p.wall_radius_jkr, lst["part_bounds"], p.reference)
 
     def _available_energy(self) -> float:
-        """Kinetic + gravitational (above the lowest particle or plane) + moving-wall energy (J)."""
+        """Kinetic + gravitational (above the lowest particle or plane) + moving-wall energy +
+        the adhesion energy the contacts could release (J): what the energy guard compares
+        against, so that sticking collisions and snap-in never trip it."""
         p = self._p
         g = float(np.linalg.norm(self._gravity))
         energy = self.kinetic_energy()
+        if self._cohesive and len(p):
+            m = self._material
+            # each particle bonds to at most about twelve others (and a wall): six bonds per particle,
+            # each bounded with the wall's R* = R_i, the largest R* the particle can have
+            energy += BONDS_PER_PARTICLE * float(np.sum(adhesion_energy_bound(
+                p.radii, m.surface_energy, m.effective_modulus, m.vdw_min_distance)))
         if g > 0 and len(p):
             height = -(p.positions @ self._gravity) / g
             floor = height.min() - p.radii.max()
@@ -482,6 +536,15 @@ class Simulation:
             logger.info("dt = %.4g s = %.3f x Rayleigh time (%.4g s) = %.4f x Hertz contact time of the smallest "
                         "pair at %.2g m/s (%.4g s)", dt, rep["dt_over_rayleigh"], rep["rayleigh_time_s"],
                         rep["dt_over_hertz_contact"], rep["impact_speed_m_s"], rep["hertz_contact_time_s"])
+        limit = largest_stable_time_step(self._material, float(self._p.radii.min()), self.max_overlap_fraction)
+        if dt > limit:
+            default = self._material.default_time_step(float(self._p.radii.min()))
+            raise SimulationUnstable(
+                f"the time step dt = {dt:.4g} s is too large to integrate the contacts of the smallest particle "
+                f"(radius {float(self._p.radii.min()):.3g} m) stably: it allows at most {limit:.4g} s (its stiffest "
+                f"contact mode, the tangential spring on a wall at the deepest overlap the guard allows). Use a "
+                f"smaller time step, e.g. the default dt = {default:.4g} s (Simulation(..., dt=None) or "
+                f"sim.dt = {default:.4g}).")
         self._ensure_list()
         if not self._forces_valid:
             worst = self._evaluate_forces()
@@ -500,7 +563,6 @@ class Simulation:
             status, completed, detail = self._advance(todo, resume, energy_limit)
             done += completed
             self.step_count += completed
-            self.time += completed * dt
             resume = status == STATUS_REBUILD
             if resume:
                 self._rebuild(sort=True)
@@ -536,8 +598,9 @@ class Simulation:
     def _raise_unstable(self, status: int, detail: float) -> None:
         reason = {
             STATUS_NOT_FINITE: "non-finite velocities appeared",
-            STATUS_OVERLAP: f"an overlap reached {detail:.3g} of the smaller radius "
-                            f"(limit max_overlap_fraction = {self.max_overlap_fraction:g})",
+            STATUS_OVERLAP: f"an overlap reached {detail:.3g} of the smaller radius"
+                            + (" beyond the pair's adhesive equilibrium overlap" if self._cohesive else "")
+                            + f" (limit max_overlap_fraction = {self.max_overlap_fraction:g})",
             STATUS_ENERGY: f"the kinetic energy grew to {detail:.3g} J, more than {self.energy_growth_limit:g} x "
                            f"the energy available at the start of the run",
         }[status]
@@ -563,8 +626,10 @@ class Simulation:
                      gravity=self._gravity.copy(), dt=np.nan if self._dt is None else self._dt,
                      skin=np.nan if self._skin is None else self._skin,
                      max_overlap_fraction=self.max_overlap_fraction, energy_growth_limit=self.energy_growth_limit,
-                     time=self.time, step_count=self.step_count, removed_count=self.removed_count,
-                     rebuild_count=self.rebuild_count,
+                     time=self._time_origin, step_origin=self._step_origin, step_count=self.step_count,
+                     removed_count=self.removed_count, rebuild_count=self.rebuild_count,
+                     removed_by_bound_count=np.array([v[0] for v in self.removed_by_bound.values()], np.int64),
+                     removed_by_bound_volume=np.array([v[1] for v in self.removed_by_bound.values()]),
                      next_id=self._next_id, removal_lo=self._removal_lo.copy(), removal_hi=self._removal_hi.copy(),
                      wall_kind=self._wall_kind.copy(), wall_geometry=self._wall_geometry.copy(),
                      wall_velocity=self._wall_velocity.copy(), wall_cohesion=self._wall_cohesion.copy(),
@@ -583,6 +648,13 @@ class Simulation:
                        np.zeros(0))
         for key, value in zip(("pair_id_lo", "pair_id_hi", "pair_spring", "pair_flags", "pair_radius_jkr"), entries):
             state[key] = value.copy()
+        if self._list is not None:
+            # the list itself, in its order: a list rebuilt on resume would hold the same pairs
+            # but could order them differently (contacts first at the time of the build), and
+            # the force sums would then differ in round-off
+            for key in LIST_STATE_KEYS:
+                state[f"list_{key}"] = self._list[key].copy()
+            state["list_reach"] = float(self._list["reach"])
         return state
 
     @classmethod
@@ -598,8 +670,13 @@ class Simulation:
                   skin=None if math.isnan(skin) else skin,
                   max_overlap_fraction=float(state["max_overlap_fraction"]),
                   energy_growth_limit=float(state["energy_growth_limit"]))
-        sim.time = float(state["time"])
         sim.step_count = int(state["step_count"])
+        sim._time_origin = float(state["time"])
+        sim._step_origin = int(state.get("step_origin", sim.step_count))
+        if "removed_by_bound_count" in state:
+            for key, n, v in zip(sim.removed_by_bound, state["removed_by_bound_count"],
+                                 state["removed_by_bound_volume"]):
+                sim.removed_by_bound[key] = [int(n), float(v)]
         sim.removed_count = int(state["removed_count"])
         sim.rebuild_count = int(state["rebuild_count"]) - (1 if bool(state["list_valid"]) else 0)
         sim._next_id = int(state["next_id"])
@@ -616,6 +693,12 @@ class Simulation:
                                      ("pair_id_lo", "pair_id_hi", "pair_spring", "pair_flags", "pair_radius_jkr"))
         sim._reported_dt = bool(state["reported_dt"])
         if bool(state["list_valid"]) and len(sim._p):
-            sim._rebuild(sort=False)
+            if "list_row_start" in state:
+                sim._pending_history = None
+                sim._install_list({key: np.ascontiguousarray(state[f"list_{key}"]) for key in LIST_STATE_KEYS},
+                                  float(state["list_reach"]))
+                sim.rebuild_count += 1
+            else:  # a state written before the list was stored
+                sim._rebuild(sort=False)
         sim._forces_valid = bool(state["forces_valid"])
         return sim
