@@ -319,9 +319,16 @@ class ScenarioConfig(_Section):
             raise _KeyError("phases.end_time_s", f"{self.phases.end_time_s} s ends before the blade reaches x = L "
                             f"(deposition + spreading = {self.spreading_end_s():g} s): allowed >= "
                             f"{self.spreading_end_s():g}")
-        if self.numerics.dt_s is not None and self.numerics.dt_s > self.default_time_step() * 5:
-            raise _KeyError("numerics.dt_s", f"{self.numerics.dt_s} s is more than the Rayleigh time of the "
-                            f"smallest particle; allowed <= {self.default_time_step() * 5:.3g} s")
+        from powderbed.engine.laws import largest_stable_time_step
+        r_min = 0.5 * self.powder.psd.smallest_diameter()
+        limit = largest_stable_time_step(self.material.to_material(), r_min, self.numerics.max_overlap_fraction)
+        if self.numerics.dt_s is not None and self.numerics.dt_s > limit:
+            raise _KeyError("numerics.dt_s", f"{self.numerics.dt_s} s is too large to integrate the contacts of "
+                            f"the smallest particle stably (docs/engine.md); allowed <= {limit:.3g} s")
+        if self.numerics.dt_s is None and self.default_time_step() > limit:
+            raise _KeyError("numerics.rayleigh_fraction", f"{self.numerics.rayleigh_fraction} gives dt = "
+                            f"{self.default_time_step():.3g} s, too large to integrate the contacts of the smallest "
+                            f"particle stably; allowed <= {limit / (self.default_time_step() / self.numerics.rayleigh_fraction):.3g}")
         return self
 
     # ---- derived SI quantities ------------------------------------------
