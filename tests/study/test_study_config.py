@@ -36,11 +36,13 @@ def test_packaged_quick_study_is_the_readme_sweep():
     plan = load_study(None)
     assert [layer.gamma_mJ_m2 for layer in plan.layers] == [0.0, 0.25, 0.5]
     assert len({layer.seed for layer in plan.layers}) == 1
-    assert plan.base_scenario == preset("quick")
-    # every layer is the quick preset with only gamma and seed changed
+    # the quick preset, with the study's coarse snapshots (end time / 15, no .vtu) for the layer-formation figures
+    snapshots = {"output.snapshot_interval_s": 0.02, "output.snapshot_vtk": False}
+    assert plan.base_scenario == preset("quick").with_updates(snapshots)
+    # every layer is that with only gamma and seed changed
     for layer in plan.layers:
         assert layer.scenario == preset("quick").with_updates(
-            {"material.surface_energy_mJ_m2": layer.gamma_mJ_m2, "seed": layer.seed})
+            {**snapshots, "material.surface_energy_mJ_m2": layer.gamma_mJ_m2, "seed": layer.seed})
 
 
 def test_bond_number_uses_the_untruncated_number_mean_by_default():
