@@ -89,3 +89,19 @@ def test_layer_analysis_flags_a_half_empty_window_and_reports_phi_for_mean_and_g
     by_gap = analyze_layer(frame, opts.model_copy(update={"h_ref": "gap"})).global_metrics
     assert by_gap["phi"] == pytest.approx(g["phi_gap"], rel=1e-12) and by_gap["h_ref_um"] == pytest.approx(100.0)
     assert by_gap["phi_mean"] == pytest.approx(g["phi_mean"], rel=1e-12)
+
+
+def test_analyze_command_warns_about_a_half_empty_window_and_prints_both_phis(tmp_path):
+    from click.testing import CliRunner
+
+    from powderbed.cli import main
+    from powderbed.io import write_frame
+
+    positions, radii = _cubic_monolayer(n_x=20)
+    write_frame(ParticleFrame(positions, radii, Box([0, 0, 0], [1.6e-3, W, 1e-3], periodic=(False, True, False))),
+                tmp_path / "half.h5")
+    result = CliRunner().invoke(main, ["analyze", str(tmp_path / "half.h5"), "-o", str(tmp_path / "out"),
+                                       "--window-x-mm", "0.4", "1.2", "--strip-length-mm", "0.4", "--no-figures"])
+    assert result.exit_code == 0, result.output
+    assert "h_ref mean" in result.output and "phi_gap" in result.output
+    assert "warning: the layer fills only 50% of the window" in result.output
