@@ -421,3 +421,14 @@ def test_a_study_worker_that_gets_sigterm_checkpoints_its_layer(fast_config, tmp
     assert worker.exitcode == 0
     assert read_checkpoint(task.directory / "checkpoint.h5")["engine"]["step_count"] > 0
     assert read_record(task.directory)["status"] == "simulating"  # a rerun resumes it
+
+
+def test_a_run_never_overwrites_a_file_it_did_not_make_in_its_own_folders(tmp_path):
+    run = RunDir(tmp_path / "run")
+    run.start(preset("quick"))
+    (run.path / "snapshots").mkdir()
+    (run.path / "snapshots" / "snapshot_000000.h5").write_text("mine")
+    with pytest.raises(RunDirError, match="snapshot_000000.h5 exists but the run"):
+        run.record("snapshots/snapshot_000000.h5")
+    run.record("snapshots/snapshot_000001.h5")  # a new name is fine
+    assert (run.path / "snapshots" / "snapshot_000000.h5").read_text() == "mine"

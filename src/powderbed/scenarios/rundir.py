@@ -183,9 +183,16 @@ class RunDir:
     def start(self, cfg: ScenarioConfig) -> None:
         """Create the directory of a new run, its manifest and its ``config.toml``."""
         self.path.mkdir(parents=True, exist_ok=True)
-        self._manifest = self.manifest() or Manifest(engine=self.engine)  # kept when restarting from t = 0
+        self._manifest = self.manifest() or self._new_manifest()  # kept when restarting from t = 0
         self.record(CONFIG)
         write_text(self.path / CONFIG, cfg.to_toml())
+
+    def _new_manifest(self) -> Manifest:
+        """A manifest for a directory that has none: empty, or listing what a run from before manifests made."""
+        manifest = Manifest(engine=self.engine)
+        if self._legacy():
+            manifest.files = [p.relative_to(self.path).as_posix() for p in self.owned_files()]
+        return manifest
 
     def record_folder(self, name: str) -> Path:
         """Create the folder ``name`` (relative) and the folders above it, recording those that are new."""
@@ -196,12 +203,18 @@ class RunDir:
         """List files (relative paths, or glob patterns of files the engine names) before writing them.
 
         Folders on their way that do not exist yet are created and recorded too; a name
-        ending in ``/`` is such a folder alone.
+        ending in ``/`` is such a folder alone.  Raises RunDirError for an existing file that
+        the run did not make: it is never overwritten.
         """
         manifest = self.manifest()
         if manifest is None:  # a run prepared elsewhere, or by an older powderbed
             self.path.mkdir(parents=True, exist_ok=True)
-            manifest = self._manifest = Manifest(engine=self.engine)
+            manifest = self._manifest = self._new_manifest()
+        for name in names:
+            if not name.endswith("/") and (self.path / name).exists() and not manifest.owns(name):
+                raise RunDirError(f"{self.path / name} exists but the run in {self.path} did not make it (its "
+                                  f"{MANIFEST} does not list it); a run never overwrites such files: move it away "
+                                  "or choose another output directory")
         changed = False
         for name in [*names, *patterns]:
             parent = Path(name) if name.endswith("/") else Path(name).parent
