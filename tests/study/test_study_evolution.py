@@ -80,3 +80,19 @@ def test_report_shows_the_mass_balance_profiles_and_window_filling(finished):
     for name in ("mass_balance", "layer_profiles", "phi_vs_bo"):
         assert f'data-figure="{name}"' in page and (finished / "figures" / f"{name}.png").is_file()
     assert "Window filling" in page and "phi_gap" in page and "powder_layer_count" in page
+
+
+def test_report_lists_the_layers_whose_window_is_partly_bare():
+    from powderbed.study.report import _window_warnings
+    from powderbed.study.tables import LayerResult, StudyResults
+
+    def layer(name, fill, strips):
+        return LayerResult(name, 0.5, 271.0, 1, {}, {"window_fill": fill}, strips, Path("."))
+
+    half = layer("g0.5_s1", 0.57, [{"x0_mm": 0.0, "x1_mm": 1.0, "window_fill": 1.0},
+                                   {"x0_mm": 4.0, "x1_mm": 5.0, "window_fill": 0.0}])
+    text = _window_warnings(StudyResults(Path("."), {}, [half, layer("g0_s1", 1.0, []),
+                                                         layer("old", float("nan"), [])]))
+    assert "g0.5_s1" in text and "57%" in text and "x = 4-5 mm" in text
+    assert "g0_s1 " not in text and "Not computed" in text and "old" in text
+    assert "Every analysed layer fills" in _window_warnings(StudyResults(Path("."), {}, [layer("g0_s1", 1.0, [])]))

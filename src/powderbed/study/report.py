@@ -86,9 +86,12 @@ def _window_warnings(results: StudyResults) -> str:
     """A list of the layers whose analysis window is partly bare substrate (window_fill below the warning)."""
     from powderbed.analysis.profile import WINDOW_FILL_WARNING
 
-    items = []
+    items, unknown = [], []
     for layer in results.layers:
         fill = layer.metric("window_fill")
+        if math.isnan(fill):
+            unknown.append(layer.name)
+            continue
         if not fill < WINDOW_FILL_WARNING:
             continue
         bare = [f"{s['x0_mm']:g}-{s['x1_mm']:g}" for s in layer.strips
@@ -96,11 +99,13 @@ def _window_warnings(results: StudyResults) -> str:
         items.append(f"<li>{html.escape(layer.name)} (γ = {layer.gamma_mJ_m2:.4g} mJ/m², seed {layer.seed}): the layer "
                      f"fills {fill:.0%} of the window" + (f"; strips partly bare: x = {', '.join(bare)} mm" if bare else "")
                      + "</li>")
+    note = (f"<p>Not computed (analysed before window_fill existed; <code>--force</code> re-analyses): "
+            f"{html.escape(', '.join(unknown))}.</p>" if unknown else "")
     if not items:
-        return (f"<p>Every layer fills its analysis window (window_fill ≥ {WINDOW_FILL_WARNING:g}: bins of the "
-                "window with a layer, docs/analysis.md).</p>")
+        return (f"<p>Every analysed layer fills its analysis window (window_fill ≥ {WINDOW_FILL_WARNING:g}: bins "
+                "of the window with a layer, docs/analysis.md).</p>" + note)
     return (f'<p class="broken">Partly empty windows: their statistics mix layer and bare substrate '
-            f"(window_fill &lt; {WINDOW_FILL_WARNING:g}).</p><ul>{''.join(items)}</ul>")
+            f"(window_fill &lt; {WINDOW_FILL_WARNING:g}).</p><ul>{''.join(items)}</ul>" + note)
 
 
 def _figure_html(figure: FigureFile, study_dir: Path) -> str:
