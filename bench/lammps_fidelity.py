@@ -12,8 +12,9 @@ LAMMPS (powderbed.lammps.probe, the spreading deck's contact commands) and in th
 "production" (0.2 Rayleigh times of the smallest particle of the PSD, the scenario's rule) and
 production/8.
 vdw: the force at several gaps, LAMMPS and native, against SPEC 2.4.
-jkr: a 37 um pair pulled apart from an overlap (pull-off force = largest attraction, break
-distance = gap where the neck lets go) and the largest approach speed at which it sticks, both engines.
+jkr: a 37 um pair pulled apart at 10 mm/s from 1.5 x SPEC's equilibrium overlap (pull-off force =
+largest attraction, break distance = gap where the neck lets go) and the largest approach speed
+at which it sticks, both engines.
 timing: a settled bed (bench/settled_bed.py) in LAMMPS with the radius classes of each tolerance.
 """
 
@@ -162,6 +163,22 @@ def _pull_summary(rows: np.ndarray) -> dict:
             "force_before_break_N": float(pull[k]) if k >= 0 else math.nan}
 
 
+def spec_equilibrium_overlap(material: Material, r_eff: float) -> float:
+    """Overlap (m) where SPEC 2.1 + 2.3 + 2.4 balance for a pair at rest (Hertz = JKR adhesion + 4 pi gamma R*)."""
+    from scipy.optimize import brentq
+
+    e_star, gamma = material.effective_modulus, material.surface_energy
+
+    def radius(xi):
+        return brentq(lambda a: a * a / r_eff - math.sqrt(4 * math.pi * a * gamma / e_star) - xi, 1e-12, 1e-3,
+                      xtol=1e-22)
+
+    def net(xi):
+        return (4 / 3 * e_star * math.sqrt(r_eff) * xi**1.5 - 4 * math.sqrt(math.pi * radius(xi) ** 3 * gamma * e_star)
+                - 4 * math.pi * gamma * r_eff)
+    return brentq(net, 1e-12, 1e-4, xtol=1e-20)
+
+
 def _sticks(final_gap: float, material: Material) -> bool:
     return final_gap < material.vdw_max_distance
 
@@ -183,14 +200,16 @@ def jkr(args) -> None:
     xi_t = 0.5 * 6 ** (-1 / 3) * a0**2 / r_eff
     emit({"what": "jkr-reference", "gamma": gamma, "pi_gamma_r_eff_N": math.pi * gamma * r_eff, "spec_xi_t_m": xi_t,
           "lammps_break_distance_formula_m": (3 * math.pi**2 * gamma**2 * r_eff / (16 * e_star**2)) ** (1 / 3)})
-    overlap, speed, dt, steps = 3 * xi_t, 1e-3, 2e-10, 0
+    overlap, speed, dt = 1.5 * spec_equilibrium_overlap(material, r_eff), 1e-2, 1e-9
     steps = math.ceil((overlap + 2 * xi_t) / speed / dt)
     for engine, rows in (("native", _pull_native(material, r, overlap, speed, dt, steps)),
                          ("lammps", _pull_lammps(material, classes, r, overlap, speed, dt, steps))):
         summary = _pull_summary(rows)
-        emit({"what": "jkr-pull", "engine": engine, "pull_speed_m_s": speed, "dt_s": dt, **summary,
-              "pull_off_over_pi_gamma_r_eff": summary["pull_off_N"] / (math.pi * gamma * r_eff),
+        emit({"what": "jkr-pull", "engine": engine, "pull_speed_m_s": speed, "dt_s": dt, "start_overlap_m": overlap,
+              **summary, "pull_off_over_pi_gamma_r_eff": summary["pull_off_N"] / (math.pi * gamma * r_eff),
               "break_gap_over_spec_xi_t": summary["break_gap_m"] / xi_t})
+    if args.pull_only:
+        return
     gap0 = 2e-9
 
     def native_stuck(v: float) -> bool:
@@ -236,6 +255,7 @@ def main() -> None:
     p.set_defaults(run=vdw)
     p = sub.add_parser("jkr")
     p.add_argument("--gamma", type=float, default=1e-4, help="surface energy (J/m^2)")
+    p.add_argument("--pull-only", action="store_true", help="skip the sticking-speed bisection")
     p.set_defaults(run=jkr)
     p = sub.add_parser("timing")
     p.add_argument("bed", help=".npz with positions, radii, box_lo, box_hi (bench/settled_bed.py)")
