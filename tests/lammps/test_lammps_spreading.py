@@ -69,6 +69,18 @@ def test_converted_layer_on_two_ranks(tiny_run, tiny_config):
     assert frame.time == pytest.approx(tiny_config.phases.end_time_s, abs=summary["dt_s"])
 
 
+def test_final_mass_balance_counts_every_particle_once(tiny_run):
+    """The summary's mass balance: the particles LAMMPS deleted left past x = L, the rest are classified."""
+    from powderbed.scenarios.mass_balance import CATEGORIES
+
+    run_dir, summary, _ = tiny_run
+    balance = summary["mass_balance"]
+    assert sum(balance[c]["count"] for c in CATEGORIES) == summary["n_particles_initial"]
+    assert balance["total"]["volume_mm3"] == pytest.approx(summary["psd_sample"]["solid_volume_mm3"], rel=1e-9)
+    assert balance["removed_x_max"]["count"] >= summary["removed_count"]
+    assert balance["layer"]["count"] > 0 and balance["removed_z_min"]["count"] == 0
+
+
 def test_progress_and_log_follow_thermo_output(tiny_run, tiny_config):
     """Progress reaches the end time with the blade past x = L; log.csv steps increase strictly."""
     run_dir, summary, updates = tiny_run
