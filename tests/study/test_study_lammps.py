@@ -48,10 +48,10 @@ def _error(text: str) -> str:
 
 
 @pytest.mark.parametrize("execution, named", [
-    ('engine = "lamps"', "execution.engine: Input should be 'native' or 'lammps'"),
-    ('engine = "lammps"\nranks = 0', "execution.ranks: Input should be greater than or equal to 1"),
-    ('engine = "lammps"\nranks = 1.5', "execution.ranks: Input should be a valid integer"),
-    ('engine = "lammps"\nranks = "2"', "execution.ranks: Input should be a valid integer"),
+    ('engine = "lamps"', "'execution.engine': Input should be 'native' or 'lammps'"),
+    ('engine = "lammps"\nranks = 0', "'execution.ranks': Input should be greater than or equal to 1"),
+    ('engine = "lammps"\nranks = 1.5', "'execution.ranks': Input should be a valid integer"),
+    ('engine = "lammps"\nranks = "2"', "'execution.ranks': Input should be a valid integer"),
     ("ranks = 2", 'execution.ranks sets the MPI ranks of the LAMMPS engine: add engine = "lammps"'),
     ('engine = "lammps"\nthreads_per_layer = 2', "give ranks instead"),
 ])
