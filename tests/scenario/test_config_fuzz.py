@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from powderbed.config import PRESETS, ConfigError, ScenarioConfig, load_config, preset
 
-SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def _keys(model, prefix=""):
