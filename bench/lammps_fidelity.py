@@ -12,7 +12,8 @@ LAMMPS (powderbed.lammps.probe, the spreading deck's contact commands) and in th
 "production" (0.2 Rayleigh times of the smallest particle of the PSD, the scenario's rule) and
 production/8.
 vdw: the force at several gaps, LAMMPS and native, against SPEC 2.4.
-jkr: a 37 um pair pulled apart at 10 mm/s from 1.5 x SPEC's equilibrium overlap (pull-off force =
+jkr: a 37 um pair pulled apart at 0.1 mm/s (displacement-controlled: spheres 1e8 times denser)
+from 1.5 x SPEC's equilibrium overlap (pull-off force =
 largest attraction, break distance = gap where the neck lets go) and the largest approach speed
 at which it sticks, both engines.
 timing: a settled bed (bench/settled_bed.py) in LAMMPS with the radius classes of each tolerance.
@@ -21,6 +22,7 @@ timing: a settled bed (bench/settled_bed.py) in LAMMPS with the radius classes o
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -200,10 +202,15 @@ def jkr(args) -> None:
     xi_t = 0.5 * 6 ** (-1 / 3) * a0**2 / r_eff
     emit({"what": "jkr-reference", "gamma": gamma, "pi_gamma_r_eff_N": math.pi * gamma * r_eff, "spec_xi_t_m": xi_t,
           "lammps_break_distance_formula_m": (3 * math.pi**2 * gamma**2 * r_eff / (16 * e_star**2)) ** (1 / 3)})
-    overlap, speed, dt = 1.5 * spec_equilibrium_overlap(material, r_eff), 1e-2, 1e-9
+    # displacement-controlled pull: spheres 1e8 times denser keep their speed (forces stay those of the
+    # law; both engines' damping is independent of the density), slow enough that the damping term
+    # 1.5 A_n v is 1 % of the equilibrium overlap
+    heavy = dataclasses.replace(material, density=1e8 * material.density)
+    heavy_classes = radius_classes(heavy, R_MIN, R_MAX)
+    overlap, speed, dt = 1.5 * spec_equilibrium_overlap(material, r_eff), 1e-4, 2e-7
     steps = math.ceil((overlap + 2 * xi_t) / speed / dt)
-    for engine, rows in (("native", _pull_native(material, r, overlap, speed, dt, steps)),
-                         ("lammps", _pull_lammps(material, classes, r, overlap, speed, dt, steps))):
+    for engine, rows in (("native", _pull_native(heavy, r, overlap, speed, dt, steps)),
+                         ("lammps", _pull_lammps(heavy, heavy_classes, r, overlap, speed, dt, steps))):
         summary = _pull_summary(rows)
         emit({"what": "jkr-pull", "engine": engine, "pull_speed_m_s": speed, "dt_s": dt, "start_overlap_m": overlap,
               **summary, "pull_off_over_pi_gamma_r_eff": summary["pull_off_N"] / (math.pi * gamma * r_eff),
