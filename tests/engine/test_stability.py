@@ -3,7 +3,8 @@
 The smallest particles of the default PSD (12 um) bonded by JKR adhesion are heavily
 overdamped: their dashpots exceed what an explicit step of the default dt can integrate
 (c dt / m_c ~ 4.5 for the tangential dashpot of a 12 um pair), which made bonded pairs gain
-energy. The dashpots are capped at kappa m_c / dt (``laws.DAMPING_RATE_LIMIT``).
+energy. The dashpots are capped at kappa m_c / dt (``laws.NORMAL_DAMPING_RATE_LIMIT``,
+``laws.TANGENTIAL_DAMPING_RATE_LIMIT``).
 """
 
 import math
@@ -14,7 +15,7 @@ import pytest
 from powderbed import Material
 from powderbed.engine import PlaneWall, Simulation, SimulationUnstable
 from powderbed.engine.laws import (
-    DAMPING_RATE_LIMIT,
+    NORMAL_DAMPING_RATE_LIMIT,
     TANGENTIAL_MASS_FRACTION,
     adhesive_equilibrium_overlap,
     hertz_normal_force,
@@ -88,18 +89,18 @@ def test_the_dashpots_are_capped_at_kappa_m_eff_over_dt():
     prm = law_parameters(mat, dt)
     m = mat.particle_mass(R12)
     m_eff = m / 2
-    cap = DAMPING_RATE_LIMIT * m_eff / dt
+    cap = NORMAL_DAMPING_RATE_LIMIT * m_eff / dt
     e_star, a_n = mat.effective_modulus, mat.normal_dissipation
     xi = 0.02 * R12
     s = math.sqrt(R12 / 2 * xi)
     elastic = 4 / 3 * e_star * s * xi
     raw = 2 * a_n * e_star * s
-    assert raw > 3 * cap  # the smallest pair needs the cap at this dt
+    assert raw > 1.5 * cap  # the smallest bonded pair needs the cap at this dt
     assert hertz_normal_force(xi, 1e-3, s, e_star, a_n, cap) == pytest.approx(elastic + cap * 1e-3, rel=1e-12)
     assert hertz_normal_force(xi, 1e-3, s, e_star, a_n) == pytest.approx(elastic + raw * 1e-3, rel=1e-12)
     # a median pair's dashpot is below the cap: SPEC 2.1 unchanged
     r = 18.5e-6
-    big_cap = DAMPING_RATE_LIMIT * mat.particle_mass(r) / 2 / dt
+    big_cap = NORMAL_DAMPING_RATE_LIMIT * mat.particle_mass(r) / 2 / dt
     assert 2 * a_n * e_star * math.sqrt(r / 2 * 0.005 * r) < big_cap
     assert TANGENTIAL_MASS_FRACTION == pytest.approx(1 / (1 + 2.5))
     assert prm.size > 0

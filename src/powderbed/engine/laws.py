@@ -32,16 +32,20 @@ P_HAMAKER = 8  # Hamaker constant A_H (J)
 P_JKR_C = 9  # c = sqrt(4 pi gamma / E*) of the JKR relation (m^0.5)
 P_JKR_FORCE = 10  # 4 sqrt(pi gamma E*): F_JKR = P_JKR_FORCE a^1.5 (N / m^1.5)
 P_VDW_CONTACT = 11  # A_H / (6 D_min^2): the van der Waals force in contact per R* (N/m)
-P_DAMPING_CAP = 12  # kappa rho 4/3 pi / dt: the dashpot cap is this x R_i^3 R_j^3 / (R_i^3 + R_j^3) (kg/(m^3 s))
-P_XI_EQ = 13  # xi_eq / R*^(1/3): the adhesive equilibrium overlap is this x R*^(1/3) (m^(2/3)); 0 without cohesion
-P_OVERLAP_LIMIT = 14  # the overlap guard's fraction of the radius (read where the guard is evaluated)
-N_PARAMETERS = 15
+P_DAMPING_CAP = 12  # kappa_n rho 4/3 pi / dt: the normal dashpot cap is this x R_i^3 R_j^3 / (R_i^3 + R_j^3) (kg/(m^3 s))
+P_TANGENTIAL_CAP = 13  # the tangential dashpot cap / the normal one: 2/7 kappa_t / kappa_n (-)
+P_XI_EQ = 14  # xi_eq / R*^(1/3): the adhesive equilibrium overlap is this x R*^(1/3) (m^(2/3)); 0 without cohesion
+P_OVERLAP_LIMIT = 15  # the overlap guard's fraction of the radius (read where the guard is evaluated)
+N_PARAMETERS = 16
 
-#: The largest damping rate c / m_c (times dt) a dashpot gets: kappa of ``damping_cap``. An
-#: explicit step damps a contact stably only while c dt / m_c stays below about 1; the Hertz
-#: and Mindlin dashpots of the smallest particles exceed that at the default dt (c ~ R^1.5,
-#: m ~ R^3), so there the coefficient is capped at kappa m_c / dt (docs/engine.md).
-DAMPING_RATE_LIMIT = 0.35
+#: The largest damping rates c dt / m_c the dashpots get (kappa_n, kappa_t of ``damping_cap``).
+#: An explicit step damps a contact stably only while c dt / m_c stays below about 1; the
+#: Hertz and Mindlin dashpots of the smallest particles exceed that at the default dt (c ~ R^1.5,
+#: m ~ R^3), so there the coefficients are capped at kappa m_c / dt (docs/engine.md). The
+#: normal cap (0.8) binds only on bonded 12-16 um particles (a free 12 um pair meeting at
+#: 100 mm/s reaches 0.77); the tangential one (0.35, with the spin in m_c) on 12-24 um ones.
+NORMAL_DAMPING_RATE_LIMIT = 0.8
+TANGENTIAL_DAMPING_RATE_LIMIT = 0.35
 #: effective mass of the tangential (sliding + rolling) motion of two solid spheres that can
 #: spin, as a fraction of m_eff: 1 / m_t = (1 + R^2 m / I)(1/m_i + 1/m_j) = 3.5 / m_eff
 TANGENTIAL_MASS_FRACTION = 2.0 / 7.0
@@ -82,7 +86,9 @@ def law_parameters(material: Material, dt: float | None = None, overlap_limit: f
     p[P_JKR_C] = math.sqrt(4.0 * math.pi * gamma / e_star)
     p[P_JKR_FORCE] = 4.0 * math.sqrt(math.pi * gamma * e_star)
     p[P_VDW_CONTACT] = material.hamaker_constant / (6.0 * material.vdw_min_distance**2)
-    p[P_DAMPING_CAP] = (DAMPING_RATE_LIMIT * material.density * 4.0 / 3.0 * math.pi / dt) if dt else math.inf
+    p[P_DAMPING_CAP] = (NORMAL_DAMPING_RATE_LIMIT * material.density * 4.0 / 3.0 * math.pi / dt) if dt else math.inf
+    kappa_n, kappa_t = NORMAL_DAMPING_RATE_LIMIT, TANGENTIAL_DAMPING_RATE_LIMIT
+    p[P_TANGENTIAL_CAP] = TANGENTIAL_MASS_FRACTION * (kappa_t / kappa_n if math.isfinite(kappa_n) else 1.0)
     p[P_XI_EQ] = ADHESIVE_EQUILIBRIUM_OVERLAP * (9.0 * math.pi * gamma / e_star) ** (2.0 / 3.0)
     p[P_OVERLAP_LIMIT] = overlap_limit
     return p
@@ -139,7 +145,7 @@ def overlap_beyond_equilibrium(xi, r_eff, prm):
 @njit(cache=True, inline="always")
 def damping_cap(prm, r_i3, r_j3):
     """Largest normal dashpot coefficient (kg/s) of a pair with radii cubed ``r_i3``, ``r_j3``
-    (m^3): kappa m_eff / dt with m_eff = rho 4/3 pi R_i^3 R_j^3 / (R_i^3 + R_j^3)."""
+    (m^3): kappa_n m_eff / dt with m_eff = rho 4/3 pi R_i^3 R_j^3 / (R_i^3 + R_j^3)."""
     return prm[P_DAMPING_CAP] * (r_i3 * r_j3 / (r_i3 + r_j3))
 
 
@@ -274,7 +280,7 @@ def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
         flags: history bits (FLAG_TOUCH, FLAG_NECK).
         a_prev: JKR contact radius at the previous evaluation (m), 0 if none.
         damp_cap: largest normal dashpot coefficient (kg/s), ``damping_cap``; the
-            tangential dashpot is capped at TANGENTIAL_MASS_FRACTION x damp_cap.
+            tangential dashpot is capped at prm[P_TANGENTIAL_CAP] x damp_cap.
 
     Returns:
         (fx, fy, fz, tx, ty, tz, sx, sy, sz, flags, a): total force on i (N), its tangential
@@ -321,7 +327,7 @@ def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
         sz += vtz * dt
         k_t = 8.0 * prm[P_G_STAR] * sqrt_rxi
         eta_t = prm[P_A_T] * sqrt_rxi
-        cap_t = TANGENTIAL_MASS_FRACTION * damp_cap
+        cap_t = prm[P_TANGENTIAL_CAP] * damp_cap
         eta_t = eta_t if eta_t < cap_t else cap_t
         tx = -k_t * sx - eta_t * vtx
         ty = -k_t * sy - eta_t * vty
