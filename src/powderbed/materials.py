@@ -25,6 +25,10 @@ class Material:
         surface_energy: gamma (J/m^2); 0 disables JKR and van der Waals
         vdw_min_distance: D_min (m)
         vdw_max_distance: D_max (m)
+        rolling_friction: coefficient of rolling resistance mu_r (-): the rolling torque is
+            capped at mu_r R* F_n (docs/engine.md); 0 (the default, SPEC.md 2.2) switches it off
+        twisting_resistance: resist the relative spin about the contact normal (Marshall's
+            twisting spring, capped at 2/3 mu a F_n); off by default
     """
 
     density: float = 4430.0
@@ -35,6 +39,8 @@ class Material:
     surface_energy: float = 0.0
     vdw_min_distance: float = 1.65e-10
     vdw_max_distance: float = 1e-6
+    rolling_friction: float = 0.0
+    twisting_resistance: bool = False
 
     def __post_init__(self) -> None:
         checks = {
@@ -46,13 +52,17 @@ class Material:
             "surface_energy": self.surface_energy >= 0,
             "vdw_min_distance": self.vdw_min_distance > 0,
             "vdw_max_distance": self.vdw_max_distance >= 0,
+            "rolling_friction": self.rolling_friction >= 0,
         }
         for name, ok in checks.items():
             value = getattr(self, name)
             if not (ok and math.isfinite(value)):
                 allowed = "in (-1, 0.5)" if name == "poisson_ratio" else (
-                    ">= 0" if name in ("friction", "normal_dissipation", "surface_energy", "vdw_max_distance") else "> 0")
+                    ">= 0" if name in ("friction", "normal_dissipation", "surface_energy", "vdw_max_distance",
+                                       "rolling_friction") else "> 0")
                 raise ValueError(f"Material.{name} = {value!r} is invalid: it must be finite and {allowed}")
+        if not isinstance(self.twisting_resistance, bool):
+            raise ValueError(f"Material.twisting_resistance = {self.twisting_resistance!r} must be True or False")
 
     # ---- derived quantities (identical materials i, j) -------------------
     @property
@@ -107,6 +117,11 @@ class Material:
     def particle_mass(self, radius: float) -> float:
         """m = 4/3 pi R^3 rho_p (kg)."""
         return 4.0 / 3.0 * math.pi * radius**3 * self.density
+
+    @property
+    def contact_resistance(self) -> bool:
+        """Rolling or twisting resistance is on (the contacts then carry their extra history)."""
+        return self.rolling_friction > 0 or self.twisting_resistance
 
     def with_surface_energy(self, gamma: float) -> "Material":
         """Copy of this material with another surface energy (J/m^2)."""

@@ -19,12 +19,12 @@ LOCKSTEP_STEPS = 300
 CHUNKS = (1, 7, 50, 13, 229)  # sums to LOCKSTEP_STEPS
 
 
-def spreading_like_run(seed: int = 3) -> Simulation:
+def spreading_like_run(seed: int = 3, material: Material = Material(surface_energy=5e-4)) -> Simulation:
     rng = np.random.default_rng(seed)
     n = 160
     radii = rng.uniform(6e-6, 30e-6, n)
     length, width = 0.6e-3, 0.2e-3
-    sim = Simulation(Material(surface_energy=5e-4), box_lo=(0, 0, 0), box_hi=(length, width, 0.6e-3),
+    sim = Simulation(material, box_lo=(0, 0, 0), box_hi=(length, width, 0.6e-3),
                      periodic=(False, True, False), threads=1)
     sim.add_wall(PlaneWall(z=0.0))
     sim.add_wall(BladeWall(x_front=0.05e-3, z_bottom=40e-6, thickness=0.1e-3, velocity=0.05))
@@ -82,6 +82,30 @@ def test_resume_from_state_is_bit_identical_through_rebuilds_and_removals(tmp_pa
     assert rebuild_points >= 15
     assert sim.rebuild_count > 60
     assert sim.removed_count > removed_before, "the run must include removals"
+
+
+@pytest.mark.parametrize("gamma", [0.0, 5e-4], ids=["dry", "cohesive"])
+def test_resume_with_rolling_and_twisting_resistance_is_bit_identical(tmp_path, gamma):
+    # their history (rows 3-6 of the springs, pairs and walls) travels through the state too
+    sim = spreading_like_run(material=Material(surface_energy=gamma, rolling_friction=0.2, twisting_resistance=True))
+    sim.step(20)
+    rebuild_points = 0
+    for point in range(8):
+        if point % 2:
+            k = steps_to_next_rebuild(sim, tmp_path)
+            if k is not None:
+                sim.step(k - 1 if point % 4 == 1 else k)
+                rebuild_points += 1
+        other = clone(sim, tmp_path)
+        for chunk in CHUNKS:
+            sim.step(chunk)
+        other.step(LOCKSTEP_STEPS)
+        assert_same(sim, other, f"after resume point {point} (step {sim.step_count})")
+    assert rebuild_points >= 2
+    assert sim._list["spring"].shape[0] == 7 and np.any(sim._list["spring"][3:] != 0)
+    assert sim._p.wall_spring.shape[2] == 7
+    if gamma > 0:  # the cohesive powder stays stuck to the substrate, with its rolling springs
+        assert np.any(sim._p.wall_spring[:, :, 3:] != 0)
 
 
 def test_time_does_not_depend_on_how_steps_are_split():

@@ -16,7 +16,16 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from powderbed.engine.laws import P_OVERLAP_LIMIT, contact_force, damping_cap, overlap_beyond_equilibrium, wall_damping_cap
+from powderbed.engine.laws import (
+    P_MU_ROLL,
+    P_OVERLAP_LIMIT,
+    P_TWIST,
+    contact_force,
+    damping_cap,
+    overlap_beyond_equilibrium,
+    resistance_torque,
+    wall_damping_cap,
+)
 from powderbed.engine.neighbours import minimum_image
 from powderbed.engine.walls import KIND_BLADE, wall_contact
 
@@ -74,12 +83,27 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
     py = 1 if periodic[1] else 0
     pz = 1 if periodic[2] else 0
     lx, ly, lz = box_len[0], box_len[1], box_len[2]
+    # Rolling / twisting resistance (``spring`` then has RESISTANCE_SPRING_ROWS rows) goes through
+    # the scalar row loop too, so that the vectorised loop below never carries its code; like
+    # cohesion it is a constant of each inlined copy, so the copies without it are the code of before.
     if cohesive:
         # the JKR Newton iteration is a loop of its own: this path stays row by row, scalar
+        if prm[P_MU_ROLL] > 0.0 or prm[P_TWIST] > 0.0:
+            for c in prange(bounds.shape[0] - 1):
+                worst_overlap[c] = _pair_rows(bounds[c], bounds[c + 1], kin, row_start, neighbours, spring, flags,
+                                              radius_jkr, buf[c], prm, True, reach_extra, dt, px, py, pz, lx, ly,
+                                              lz, overlap_limit, True)
+        else:
+            for c in prange(bounds.shape[0] - 1):
+                worst_overlap[c] = _pair_rows(bounds[c], bounds[c + 1], kin, row_start, neighbours, spring, flags,
+                                              radius_jkr, buf[c], prm, True, reach_extra, dt, px, py, pz, lx, ly,
+                                              lz, overlap_limit, False)
+        return
+    if prm[P_MU_ROLL] > 0.0 or prm[P_TWIST] > 0.0:
         for c in prange(bounds.shape[0] - 1):
             worst_overlap[c] = _pair_rows(bounds[c], bounds[c + 1], kin, row_start, neighbours, spring, flags,
-                                          radius_jkr, buf[c], prm, True, reach_extra, dt, px, py, pz, lx, ly,
-                                          lz, overlap_limit)
+                                          radius_jkr, buf[c], prm, False, reach_extra, dt, px, py, pz, lx, ly,
+                                          lz, overlap_limit, True)
         return
     # Non-cohesive: blocks of whole rows (about PAIR_BLOCK pairs); the contact law runs over
     # a block's pairs in one branch-free loop that LLVM vectorises (SIMD gathers of the
@@ -195,10 +219,12 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
 
 @njit(cache=True, fastmath=FAST, inline="always")
 def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius_jkr, fb, prm, cohesive,
-               reach_extra, dt, px, py, pz, lx, ly, lz, overlap_limit):
+               reach_extra, dt, px, py, pz, lx, ly, lz, overlap_limit, resist=False):
     """Contact forces of the list rows row_lo <= i < row_hi into the force buffer ``fb``
     (N, 6); returns the largest xi / min(R_i, R_j) above ``overlap_limit`` (0 if none).
-    ``px, py, pz``: 1 on periodic axes; ``lx, ly, lz`` box lengths (m)."""
+    ``px, py, pz``: 1 on periodic axes; ``lx, ly, lz`` box lengths (m). ``resist`` (a constant
+    where called, as ``cohesive``): rolling / twisting resistance, ``spring`` then has
+    RESISTANCE_SPRING_ROWS rows (rows 3-6 their history)."""
     worst = 0.0
     for i in range(row_lo, row_hi):
         xi_ = kin[i, 0]
@@ -230,9 +256,8 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
             if d2 >= reach * reach:
                 if flags[p] != 0:
                     flags[p] = 0
-                    spring[0, p] = 0.0
-                    spring[1, p] = 0.0
-                    spring[2, p] = 0.0
+                    for d in range(spring.shape[0]):
+                        spring[d, p] = 0.0
                     radius_jkr[p] = 0.0
                 continue
             dist = math.sqrt(d2)
@@ -251,9 +276,24 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
             vy = viy - kin[j, 5] - (wz * nx - wx * nz)
             vz = viz - kin[j, 6] - (wx * ny - wy * nx)
             r_eff = ri * rj / r_sum
+            cap = damping_cap(prm, ri3, rj * rj * rj)
             (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl, a) = contact_force(
                 nx, ny, nz, overlap, vx, vy, vz, r_eff, cohesive, prm, dt,
-                spring[0, p], spring[1, p], spring[2, p], flags[p], radius_jkr[p], damping_cap(prm, ri3, rj * rj * rj))
+                spring[0, p], spring[1, p], spring[2, p], flags[p], radius_jkr[p], cap)
+            if resist:
+                mx, my, mz, r0, r1, r2, phi = resistance_torque(
+                    nx, ny, nz, overlap, vx, vy, vz, wix - kin[j, 7], wiy - kin[j, 8], wiz - kin[j, 9], r_eff, prm,
+                    dt, spring[3, p], spring[4, p], spring[5, p], spring[6, p], cap)
+                spring[3, p] = r0
+                spring[4, p] = r1
+                spring[5, p] = r2
+                spring[6, p] = phi
+                tix += mx
+                tiy += my
+                tiz += mz
+                fb[j, 3] -= mx
+                fb[j, 4] -= my
+                fb[j, 5] -= mz
             spring[0, p] = sx
             spring[1, p] = sy
             spring[2, p] = sz
@@ -295,10 +335,11 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
 
 @njit(cache=True, fastmath=FAST, inline="always")
 def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm,
-                   cohesive_material, reach_extra, dt):
+                   cohesive_material, reach_extra, dt, resist):
     """Force and torque (6-tuple) of all walls on particle i, updating its wall history.
 
-    ``cohesive_material`` (a compile-time constant where called) gates ``wall_cohesive``.
+    ``cohesive_material`` (a compile-time constant where called) gates ``wall_cohesive``;
+    ``resist``: rolling / twisting resistance (a constant in the cohesive copies).
     Returns (fx, fy, fz, tx, ty, tz, worst) with worst = largest xi / R_i above the guard's
     limit (beyond the adhesive equilibrium for a cohesive wall), 0 if none.
     """
@@ -328,9 +369,8 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
         if overlap <= -reach:
             if wall_flags[i, w] != 0:
                 wall_flags[i, w] = 0
-                wall_spring[i, w, 0] = 0.0
-                wall_spring[i, w, 1] = 0.0
-                wall_spring[i, w, 2] = 0.0
+                for d in range(wall_spring.shape[2]):
+                    wall_spring[i, w, d] = 0.0
                 wall_radius_jkr[i, w] = 0.0
             continue
         # the wall's lever arm is the radius, so Iw + R n x m v is conserved at a plane
@@ -356,6 +396,19 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
         qx -= r * (ny * tz - nz * ty)
         qy -= r * (nz * tx - nx * tz)
         qz -= r * (nx * ty - ny * tx)
+        if resist:
+            # walls do not turn: w_i - w_wall = w_i
+            mx, my, mz, r0, r1, r2, phi = resistance_torque(
+                nx, ny, nz, overlap, vx, vy, vz, kin[i, 7], kin[i, 8], kin[i, 9], r, prm, dt,
+                wall_spring[i, w, 3], wall_spring[i, w, 4], wall_spring[i, w, 5], wall_spring[i, w, 6],
+                wall_damping_cap(prm, r * r * r))
+            wall_spring[i, w, 3] = r0
+            wall_spring[i, w, 4] = r1
+            wall_spring[i, w, 5] = r2
+            wall_spring[i, w, 6] = phi
+            qx += mx
+            qy += my
+            qz += mz
         if overlap > prm[P_OVERLAP_LIMIT] * r:  # rare: the cube root of the equilibrium only then
             excess = overlap_beyond_equilibrium(overlap, r, prm) if cohesive else overlap
             if excess / r > worst:
@@ -365,10 +418,11 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
 
 @njit(cache=True, inline="always")
 def particle_force(i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags,
-                   wall_radius_jkr, prm, cohesive_material, reach_extra, dt):
+                   wall_radius_jkr, prm, cohesive_material, reach_extra, dt, resist):
     """Contact force (N) and torque (N m) on particle i: its chunk-buffer entries (cleared
     for the next ``pair_forces``) + the walls; gravity is not included.
 
+    ``resist``: rolling / twisting resistance at the walls (``wall_forces_on``).
     Returns (fx, fy, fz, tx, ty, tz, worst) with worst = largest wall overlap / R_i.
     """
     fx = 0.0
@@ -391,7 +445,7 @@ def particle_force(i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, 
     if wall_kind.shape[0] > 0:
         gx, gy, gz, tx, ty, tz, worst = wall_forces_on(
             i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm,
-            cohesive_material, reach_extra, dt)
+            cohesive_material, reach_extra, dt, resist)
         fx += gx
         fy += gy
         fz += gz

@@ -7,6 +7,11 @@ stride. At a rebuild the active entries are
 exported keyed by (smaller id, larger id), with the spring oriented from the smaller
 id's side, and looked up for the new list, so history survives re-sorting, rebuilds
 and removal of other particles.
+
+With rolling or twisting resistance the spring array has RESISTANCE_SPRING_ROWS rows
+(``laws``): rows 3-5 the rolling displacement and row 6 the twist angle. Both are defined
+by w_i - w_j and n together, which both change sign when i and j swap, so unlike the
+tangential spring they are stored as they are.
 """
 
 from __future__ import annotations
@@ -19,8 +24,8 @@ from powderbed.engine.neighbours import spheres_overlap
 
 @njit(cache=True)
 def export_active(row_start, neighbours, ids, spring, flags, radius_jkr):
-    """Active entries (flags != 0) as (id_lo, id_hi, spring (K, 3), flags, a), sorted by key;
-    ``spring`` is the list's (3, P) array."""
+    """Active entries (flags != 0) as (id_lo, id_hi, spring (K, rows), flags, a), sorted by key;
+    ``spring`` is the list's (rows, P) array."""
     n = row_start.shape[0] - 1
     m = 0
     for p in range(neighbours.shape[0]):
@@ -28,7 +33,8 @@ def export_active(row_start, neighbours, ids, spring, flags, radius_jkr):
             m += 1
     id_lo = np.empty(m, dtype=np.int64)
     id_hi = np.empty(m, dtype=np.int64)
-    s_out = np.empty((m, 3))
+    rows = spring.shape[0]
+    s_out = np.empty((m, rows))
     f_out = np.empty(m, dtype=np.uint8)
     a_out = np.empty(m)
     k = 0
@@ -45,6 +51,8 @@ def export_active(row_start, neighbours, ids, spring, flags, radius_jkr):
             id_hi[k] = b
             for d in range(3):
                 s_out[k, d] = sign * spring[d, p]
+            for d in range(3, rows):
+                s_out[k, d] = spring[d, p]
             f_out[k] = flags[p]
             a_out[k] = radius_jkr[p]
             k += 1
@@ -54,11 +62,12 @@ def export_active(row_start, neighbours, ids, spring, flags, radius_jkr):
 
 @njit(cache=True, parallel=True)
 def import_entries(row_start, neighbours, ids, id_lo, id_hi, spring_in, flags_in, radius_in):
-    """History arrays (spring (3, P), flags (P,), a (P,)) for a new list from exported
-    entries (spring (K, 3))."""
+    """History arrays (spring (rows, P), flags (P,), a (P,)) for a new list from exported
+    entries (spring (K, rows))."""
     n = row_start.shape[0] - 1
     p_total = neighbours.shape[0]
-    spring = np.zeros((3, p_total))
+    rows = spring_in.shape[1]
+    spring = np.zeros((rows, p_total))
     flags = np.zeros(p_total, dtype=np.uint8)
     radius_jkr = np.zeros(p_total)
     m = id_lo.shape[0]
@@ -78,6 +87,8 @@ def import_entries(row_start, neighbours, ids, id_lo, id_hi, spring_in, flags_in
             if k < m and keys[k] == key:
                 for d in range(3):
                     spring[d, p] = sign * spring_in[k, d]
+                for d in range(3, rows):
+                    spring[d, p] = spring_in[k, d]
                 flags[p] = flags_in[k]
                 radius_jkr[p] = radius_in[k]
     return spring, flags, radius_jkr
@@ -91,7 +102,7 @@ def contacts_first(row_start, neighbours, spring, flags, radius_jkr, positions, 
     The pair loop then meets its in-contact / apart branch in runs instead of at random,
     which the branch predictor handles much better (pair kernel 4-9 % faster on a settled
     bed); forces differ only by summation order. ``positions`` (m) and ``radii`` (m) in
-    list order; ``periodic``, ``box_len`` (m) as for the list.
+    list order; ``periodic``, ``box_len`` (m) as for the list; ``spring`` may have any number of rows.
     """
     n = row_start.shape[0] - 1
     for i in prange(n):
@@ -103,14 +114,14 @@ def contacts_first(row_start, neighbours, spring, flags, radius_jkr, positions, 
                 continue
             if p != w:
                 nb, f, a = neighbours[p], flags[p], radius_jkr[p]
-                s0, s1, s2 = spring[0, p], spring[1, p], spring[2, p]
                 for q in range(p, w, -1):
                     neighbours[q] = neighbours[q - 1]
                     flags[q] = flags[q - 1]
                     radius_jkr[q] = radius_jkr[q - 1]
-                    spring[0, q] = spring[0, q - 1]
-                    spring[1, q] = spring[1, q - 1]
-                    spring[2, q] = spring[2, q - 1]
                 neighbours[w], flags[w], radius_jkr[w] = nb, f, a
-                spring[0, w], spring[1, w], spring[2, w] = s0, s1, s2
+                for d in range(spring.shape[0]):
+                    s = spring[d, p]
+                    for q in range(p, w, -1):
+                        spring[d, q] = spring[d, q - 1]
+                    spring[d, w] = s
             w += 1

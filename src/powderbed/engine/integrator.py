@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from powderbed.engine.forces import pair_forces, particle_force
+from powderbed.engine.laws import P_MU_ROLL, P_TWIST
 from powderbed.engine.walls import KIND_BLADE
 
 STATUS_DONE = 0
@@ -114,6 +115,7 @@ def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia,
     """
     half = 0.5 * kick_dt
     half_next = 0.5 * dt
+    resist = prm[P_MU_ROLL] > 0.0 or prm[P_TWIST] > 0.0
     limit2 = half_skin * half_skin
     gx, gy, gz = gravity[0], gravity[1], gravity[2]
     px, py, pz = 1 if periodic[0] else 0, 1 if periodic[1] else 0, 1 if periodic[2] else 0
@@ -130,14 +132,21 @@ def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia,
             # the cohesion switch is a compile-time constant of each inlined copy, as in
             # ``pair_forces``: the non-cohesive copy carries no JKR code (whose cube roots the
             # compiler would otherwise hoist out of the wall loop and evaluate for every particle)
+            # (rolling / twisting resistance likewise in the cohesive copies; in the dry one it is
+            # read at run time, which leaves its code as it was: measured bit-identical)
             if cohesive:
-                fx, fy, fz, qx, qy, qz, w = particle_force(
-                    i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
-                    wall_spring, wall_flags, wall_radius_jkr, prm, True, reach_extra, dt)
+                if resist:
+                    fx, fy, fz, qx, qy, qz, w = particle_force(
+                        i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
+                        wall_spring, wall_flags, wall_radius_jkr, prm, True, reach_extra, dt, True)
+                else:
+                    fx, fy, fz, qx, qy, qz, w = particle_force(
+                        i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
+                        wall_spring, wall_flags, wall_radius_jkr, prm, True, reach_extra, dt, False)
             else:
                 fx, fy, fz, qx, qy, qz, w = particle_force(
                     i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
-                    wall_spring, wall_flags, wall_radius_jkr, prm, False, 0.0, dt)
+                    wall_spring, wall_flags, wall_radius_jkr, prm, False, 0.0, dt, resist)
             if w > worst:
                 worst = w
             # total force with gravity (N), as stored for ``kick_drift`` (the same arithmetic,

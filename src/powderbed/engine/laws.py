@@ -36,7 +36,15 @@ P_DAMPING_CAP = 12  # kappa_n rho 4/3 pi / dt: the normal dashpot cap is this x 
 P_TANGENTIAL_CAP = 13  # the tangential dashpot cap / the normal one: 2/7 kappa_t / kappa_n (-)
 P_XI_EQ = 14  # xi_eq / R*^(1/3): the adhesive equilibrium overlap is this x R*^(1/3) (m^(2/3)); 0 without cohesion
 P_OVERLAP_LIMIT = 15  # the overlap guard's fraction of the radius (read where the guard is evaluated)
-N_PARAMETERS = 16
+P_MU_ROLL = 16  # coefficient of rolling resistance mu_r (-); 0: no rolling torque
+P_TWIST = 17  # 1 with twisting resistance, else 0
+N_PARAMETERS = 18
+
+#: rows of a contact's spring history: the tangential spring (m) in rows 0-2; with rolling or
+#: twisting resistance also the rolling displacement (m) in rows 3-5 and the twist angle (rad)
+#: in row 6. Without them the arrays keep their three rows (same layout and data as before).
+SPRING_ROWS = 3
+RESISTANCE_SPRING_ROWS = 7
 
 #: The largest damping rates c dt / m_c the dashpots get (kappa_n, kappa_t of ``damping_cap``).
 #: An explicit step damps a contact stably only while c dt / m_c stays below about 1; the
@@ -91,7 +99,14 @@ def law_parameters(material: Material, dt: float | None = None, overlap_limit: f
     p[P_TANGENTIAL_CAP] = TANGENTIAL_MASS_FRACTION * (kappa_t / kappa_n if math.isfinite(kappa_n) else 1.0)
     p[P_XI_EQ] = ADHESIVE_EQUILIBRIUM_OVERLAP * (9.0 * math.pi * gamma / e_star) ** (2.0 / 3.0)
     p[P_OVERLAP_LIMIT] = overlap_limit
+    p[P_MU_ROLL] = material.rolling_friction
+    p[P_TWIST] = 1.0 if material.twisting_resistance else 0.0
     return p
+
+
+def spring_rows(material: Material) -> int:
+    """Rows of the contact spring history for ``material`` (SPRING_ROWS or RESISTANCE_SPRING_ROWS)."""
+    return RESISTANCE_SPRING_ROWS if material.contact_resistance else SPRING_ROWS
 
 
 def adhesive_equilibrium_overlap(r_eff: float, gamma: float, e_star: float) -> float:
@@ -107,6 +122,14 @@ def adhesive_equilibrium_overlap(r_eff: float, gamma: float, e_star: float) -> f
 #: dt x the angular frequency of the stiffest contact mode may not exceed this (measured: a
 #: bonded 12 um sphere on a wall settles at 0.97 and gains energy at 1.16, with the capped dashpot)
 STABLE_OMEGA_DT = 1.0
+#: omega^2 of the stiffest mode of a sphere on a wall, in units of k_t / m. Mindlin spring alone:
+#: 1 / (2/7) = 3.5. With the rolling spring (k_r = k_t on the rolling displacement R w, i.e. a
+#: torque stiffness k_t R^2) the two springs couple slip and spin: with y = R phi the stiffness
+#: matrix is k_t [[1, -1], [-1, 2]] on the masses diag(m, 2/5 m), whose largest eigenvalue is
+#: (3 + sqrt(13/2)) k_t / m = 5.55 k_t / m (dt 1.26 x smaller). Twisting adds a spin about the
+#: normal, decoupled from both and far softer (0.5 k_t a^2 on 2/5 m R^2, a^2 = R xi).
+WALL_MODE_TANGENTIAL = 1.0 / TANGENTIAL_MASS_FRACTION
+WALL_MODE_ROLLING = 3.0 + math.sqrt(6.5)
 
 
 def largest_stable_time_step(material: Material, r_min: float, max_overlap_fraction: float) -> float:
@@ -114,12 +137,13 @@ def largest_stable_time_step(material: Material, r_min: float, max_overlap_fract
     integrates stably, dashpots capped: STABLE_OMEGA_DT / omega of its stiffest mode, the
     Mindlin spring on a wall (R* = R, tangential mass 2/7 m) at the deepest overlap the guard
     allows, the adhesive equilibrium plus ``max_overlap_fraction`` x R. About 2 x the
-    default dt (0.2 t_R) for the SPEC material at any gamma."""
+    default dt (0.2 t_R) for the SPEC material at any gamma; with rolling resistance the
+    rolling spring stiffens that mode (``WALL_MODE_ROLLING``): about 1.6 x the default dt."""
     xi = adhesive_equilibrium_overlap(r_min, material.surface_energy, material.effective_modulus)
     xi += max_overlap_fraction * r_min
     k_t = 8.0 * material.effective_shear_modulus * math.sqrt(r_min * xi)
-    m_t = TANGENTIAL_MASS_FRACTION * material.particle_mass(r_min)
-    return STABLE_OMEGA_DT / math.sqrt(k_t / m_t)
+    mode = WALL_MODE_ROLLING if material.rolling_friction > 0 else WALL_MODE_TANGENTIAL
+    return STABLE_OMEGA_DT / math.sqrt(mode * k_t / material.particle_mass(r_min))
 
 
 def adhesion_energy_bound(r_eff, gamma: float, e_star: float, d_min: float):
@@ -367,3 +391,98 @@ def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
         else:
             fn -= vdw_force(xi, r_eff, prm[P_HAMAKER], prm[P_D_MIN], prm[P_D_MAX])
     return (fn * nx + tx, fn * ny + ty, fn * nz + tz, tx, ty, tz, sx, sy, sz, flags, a)
+
+
+@njit(cache=True, inline="always")
+def _in_tangent_plane(sx, sy, sz, nx, ny, nz):
+    """A stored spring (m) projected into the tangent plane of ``n`` and rescaled to its length
+    (as the tangential spring of ``contact_force``)."""
+    s_old2 = sx * sx + sy * sy + sz * sz
+    s_n = sx * nx + sy * ny + sz * nz
+    sx -= s_n * nx
+    sy -= s_n * ny
+    sz -= s_n * nz
+    s_new2 = sx * sx + sy * sy + sz * sz
+    if s_n * s_n > 1e-16 * s_old2 and s_new2 > 0.0:
+        scale = math.sqrt(s_old2 / s_new2)
+        sx *= scale
+        sy *= scale
+        sz *= scale
+    return sx, sy, sz
+
+
+@njit(cache=True, inline="always")
+def resistance_torque(nx, ny, nz, xi, vx, vy, vz, wx, wy, wz, r_eff, prm, dt, rx, ry, rz, phi, damp_cap):
+    """Rolling and twisting resistance torque (N m) of one contact on particle i; a partner
+    particle j gets the opposite, a wall nothing (docs/engine.md, "Rolling and twisting resistance").
+
+    Rolling (EPSD2 stiffness, LIGGGHTS ``rolling_friction epsd2``, in the spring-dashpot form of
+    LAMMPS ``rolling sds``): rolling velocity v_r = R* (w_i - w_j) x n, rolling displacement
+    psi += v_r dt kept in the tangent plane, F_r = -k_t psi - eta_t v_r with the Mindlin
+    stiffness k_t = 8 G* sqrt(R* xi) and the tangential dashpot eta_t (capped as there), capped at
+    |F_r| <= mu_r F_n (F_n the Hertz force; on the cap the spring alone sits on it); torque on i
+    R* n x F_r, so |M_r| <= mu_r R* F_n. Twisting (Marshall 2009, LAMMPS ``twisting marshall``):
+    phi += (w_i - w_j).n dt, M_t = -k_tw phi - eta_tw w_n, k_tw = k_t a^2 / 2,
+    eta_tw = eta_t a^2 / 2 (a^2 = R* xi, the Hertz contact radius), capped at 2/3 mu a F_n;
+    torque on i M_t n. Both switch off with prm[P_MU_ROLL] = 0, prm[P_TWIST] = 0.
+
+    Args: n (unit, j -> i), xi overlap (m), v (m/s) velocity of i relative to j at the contact
+    point (for the Hertz dashpot), w (rad/s) w_i - w_j (w_i at a wall), r_eff R* (m), dt (s;
+    0 re-evaluates without advancing), rx, ry, rz rolling displacement (m), phi twist (rad),
+    damp_cap as for ``contact_force``.
+
+    Returns (mx, my, mz, rx, ry, rz, phi): the torque on i and the updated history (zero once
+    the overlap ends).
+    """
+    if xi <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    sqrt_rxi = math.sqrt(r_eff * xi)
+    v_n = vx * nx + vy * ny + vz * nz
+    f_hertz = hertz_normal_force(xi, -v_n, sqrt_rxi, prm[P_E_STAR], prm[P_A_N], damp_cap)
+    k_t = 8.0 * prm[P_G_STAR] * sqrt_rxi
+    eta_t = prm[P_A_T] * sqrt_rxi
+    cap_t = prm[P_TANGENTIAL_CAP] * damp_cap
+    eta_t = eta_t if eta_t < cap_t else cap_t
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    mu_r = prm[P_MU_ROLL]
+    if mu_r > 0.0:
+        vrx = r_eff * (wy * nz - wz * ny)
+        vry = r_eff * (wz * nx - wx * nz)
+        vrz = r_eff * (wx * ny - wy * nx)
+        rx, ry, rz = _in_tangent_plane(rx, ry, rz, nx, ny, nz)
+        rx += vrx * dt
+        ry += vry * dt
+        rz += vrz * dt
+        fx = -k_t * rx - eta_t * vrx
+        fy = -k_t * ry - eta_t * vry
+        fz = -k_t * rz - eta_t * vrz
+        f_cap = mu_r * f_hertz
+        f2 = fx * fx + fy * fy + fz * fz
+        if f2 > f_cap * f_cap:
+            w = f_cap / (math.sqrt(f2) * k_t)
+            rx = -fx * w
+            ry = -fy * w
+            rz = -fz * w
+            scale = w * k_t
+            fx *= scale
+            fy *= scale
+            fz *= scale
+        mx = r_eff * (ny * fz - nz * fy)
+        my = r_eff * (nz * fx - nx * fz)
+        mz = r_eff * (nx * fy - ny * fx)
+    if prm[P_TWIST] > 0.0:
+        w_n = wx * nx + wy * ny + wz * nz
+        a2 = r_eff * xi
+        k_tw = 0.5 * k_t * a2
+        phi += w_n * dt
+        m_t = -k_tw * phi - 0.5 * eta_t * a2 * w_n
+        m_cap = 2.0 / 3.0 * prm[P_MU] * math.sqrt(a2) * f_hertz
+        if abs(m_t) > m_cap:
+            m_t = m_cap if m_t > 0.0 else -m_cap
+            phi = -m_t / k_tw
+        mx += m_t * nx
+        my += m_t * ny
+        mz += m_t * nz
+    return mx, my, mz, rx, ry, rz, phi

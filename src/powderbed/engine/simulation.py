@@ -39,6 +39,7 @@ from powderbed.engine.laws import (
     jkr_pull_off_overlap,
     largest_stable_time_step,
     law_parameters,
+    spring_rows,
 )
 from powderbed.engine.state import ParticleArrays
 from powderbed.engine.walls import BladeWall, PlaneWall, wall_arrays, walls_from_arrays
@@ -146,7 +147,7 @@ class Simulation:
         if not energy_growth_limit > 1:
             raise ValueError(f"energy_growth_limit = {energy_growth_limit!r} must exceed 1")
         self.energy_growth_limit = float(energy_growth_limit)
-        self._p = ParticleArrays.empty(0)
+        self._p = ParticleArrays.empty(0, spring_rows(self._material))
         self._walls: list[PlaneWall | BladeWall] = []
         self._wall_kind, self._wall_geometry, self._wall_velocity, self._wall_cohesion = wall_arrays([])
         self._removal_lo = np.full(3, -np.inf)
@@ -275,7 +276,8 @@ class Simulation:
                 positions[positions[:, d] >= lo + length, d] = lo
         ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
         self._invalidate_list()
-        new = ParticleArrays.from_spheres(ids, positions, vel, omg, radii, self._material.density, len(self._walls))
+        new = ParticleArrays.from_spheres(ids, positions, vel, omg, radii, self._material.density, len(self._walls),
+                                          spring_rows(self._material))
         self._p = self._p.concatenate(new)
         self._next_id += n
         self._forces_valid = False
@@ -453,7 +455,8 @@ class Simulation:
         if self._pending_history is not None:
             spring, flags, radius_jkr = history.import_entries(row_start, nbr, p.ids, *self._pending_history)
         else:
-            spring, flags, radius_jkr = np.zeros((3, nbr.size)), np.zeros(nbr.size, np.uint8), np.zeros(nbr.size)
+            rows = spring_rows(self._material)
+            spring, flags, radius_jkr = np.zeros((rows, nbr.size)), np.zeros(nbr.size, np.uint8), np.zeros(nbr.size)
         history.contacts_first(row_start, nbr, spring, flags, radius_jkr, p.positions, p.radii, self._box.periodic,
                                box_len)
         self._pending_history = None
@@ -621,7 +624,8 @@ class Simulation:
         """Everything needed to continue bit-identically: flat dict of numpy arrays and scalars."""
         state: dict = {"format": STATE_FORMAT}
         for f in fields(Material):
-            state[f"material_{f.name}"] = float(getattr(self._material, f.name))
+            value = getattr(self._material, f.name)
+            state[f"material_{f.name}"] = value if isinstance(value, bool) else float(value)
         state.update(box_lo=self._box.lo.copy(), box_hi=self._box.hi.copy(), periodic=self._box.periodic.copy(),
                      gravity=self._gravity.copy(), dt=np.nan if self._dt is None else self._dt,
                      skin=np.nan if self._skin is None else self._skin,
@@ -644,7 +648,8 @@ class Simulation:
         elif self._pending_history is not None:
             entries = self._pending_history
         else:
-            entries = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.uint8),
+            entries = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, spring_rows(self._material))),
+                       np.zeros(0, np.uint8),
                        np.zeros(0))
         for key, value in zip(("pair_id_lo", "pair_id_hi", "pair_spring", "pair_flags", "pair_radius_jkr"), entries):
             state[key] = value.copy()
@@ -662,7 +667,9 @@ class Simulation:
         """Rebuild a Simulation from ``get_state()``; continuing it is bit-identical."""
         if state.get("format") != STATE_FORMAT:
             raise ValueError(f"not an engine state (format {state.get('format')!r}, expected {STATE_FORMAT!r})")
-        material = Material(**{f.name: float(state[f"material_{f.name}"]) for f in fields(Material)})
+        defaults = Material()  # a state written before a field existed holds its default
+        material = Material(**{f.name: (bool if isinstance(getattr(defaults, f.name), bool) else float)(
+            state.get(f"material_{f.name}", getattr(defaults, f.name))) for f in fields(Material)})
         dt = float(state["dt"])
         skin = float(state["skin"])
         sim = cls(material, box_lo=state["box_lo"], box_hi=state["box_hi"], periodic=state["periodic"],

@@ -30,8 +30,9 @@ class ParticleArrays:
         kinematics: (N, KIN_COLUMNS) what the force kernels read, packed per particle:
             position (m), radius (m), and the end-of-step velocity and angular velocity
             estimates used by the dissipative forces (m/s, rad/s).
-        wall_spring, wall_flags, wall_radius_jkr: (N, n_walls, 3), (N, n_walls), (N, n_walls)
-            contact history against each wall.
+        wall_spring, wall_flags, wall_radius_jkr: (N, n_walls, rows), (N, n_walls), (N, n_walls)
+            contact history against each wall; rows = 3 (the tangential spring), or
+            ``laws.RESISTANCE_SPRING_ROWS`` with rolling or twisting resistance.
     """
 
     ids: np.ndarray
@@ -52,16 +53,17 @@ class ParticleArrays:
     wall_radius_jkr: np.ndarray
 
     @classmethod
-    def empty(cls, n_walls: int = 0) -> "ParticleArrays":
+    def empty(cls, n_walls: int = 0, spring_rows: int = 3) -> "ParticleArrays":
         z3 = np.zeros((0, 3))
         z1 = np.zeros(0)
         return cls(np.zeros(0, dtype=np.int64), z3, z3.copy(), z3.copy(), z1, z1.copy(), z1.copy(), z1.copy(),
-                   z1.copy(), z3.copy(), z3.copy(), z3.copy(), np.zeros((0, KIN_COLUMNS)), np.zeros((0, n_walls, 3)),
+                   z1.copy(), z3.copy(), z3.copy(), z3.copy(), np.zeros((0, KIN_COLUMNS)),
+                   np.zeros((0, n_walls, spring_rows)),
                    np.zeros((0, n_walls), dtype=np.uint8), np.zeros((0, n_walls)))
 
     @classmethod
     def from_spheres(cls, ids, positions, velocities, omegas, radii, density: float,
-                     n_walls: int) -> "ParticleArrays":
+                     n_walls: int, spring_rows: int = 3) -> "ParticleArrays":
         """Arrays for new spheres of material ``density`` (kg/m^3), at rest in their history."""
         n = len(ids)
         masses = 4.0 / 3.0 * np.pi * radii**3 * density
@@ -69,7 +71,7 @@ class ParticleArrays:
         return cls(np.asarray(ids, dtype=np.int64), positions.copy(), velocities.copy(), omegas.copy(),
                    radii.copy(), masses, inertia, 1.0 / masses, 1.0 / inertia, np.zeros((n, 3)),
                    np.zeros((n, 3)), positions.copy(), kinematics(positions, radii, velocities, omegas),
-                   np.zeros((n, n_walls, 3)),
+                   np.zeros((n, n_walls, spring_rows)),
                    np.zeros((n, n_walls), dtype=np.uint8), np.zeros((n, n_walls)))
 
     def __len__(self) -> int:
@@ -87,7 +89,7 @@ class ParticleArrays:
     def add_wall_column(self) -> None:
         """Extend the wall-history arrays by one (empty) wall."""
         n = len(self)
-        self.wall_spring = np.concatenate([self.wall_spring, np.zeros((n, 1, 3))], axis=1)
+        self.wall_spring = np.concatenate([self.wall_spring, np.zeros((n, 1, self.wall_spring.shape[2]))], axis=1)
         self.wall_flags = np.concatenate([self.wall_flags, np.zeros((n, 1), dtype=np.uint8)], axis=1)
         self.wall_radius_jkr = np.concatenate([self.wall_radius_jkr, np.zeros((n, 1))], axis=1)
 
