@@ -64,6 +64,13 @@ class MaterialConfig(_Section):
     vdw_max_distance_um: float = Field(
         1.0, ge=0, le=100, description="van der Waals maximum interaction distance D_max (um)")
     gravity_m_s2: float = Field(9.81, ge=0, le=1e4, description="gravitational acceleration along -z (m/s^2)")
+    rolling_friction: float = Field(
+        0.0, ge=0, le=10,
+        description="coefficient of rolling resistance mu_r (-): the rolling torque is capped at mu_r R* F_n; "
+                    "0 (SPEC.md) switches it off")
+    twisting_resistance: bool = Field(
+        False, description="Marshall twisting resistance to the relative spin about the contact normal (capped "
+                           "at 2/3 mu a F_n); false in SPEC.md")
 
     @model_validator(mode="after")
     def _vdw_range(self) -> "MaterialConfig":
@@ -80,7 +87,8 @@ class MaterialConfig(_Section):
             density=self.density_kg_m3, youngs_modulus=self.youngs_modulus_MPa * 1e6, poisson_ratio=self.poisson_ratio,
             friction=self.friction, normal_dissipation=self.normal_dissipation_s,
             surface_energy=self.surface_energy_mJ_m2 * 1e-3, vdw_min_distance=self.vdw_min_distance_angstrom * 1e-10,
-            vdw_max_distance=self.vdw_max_distance_um * 1e-6,
+            vdw_max_distance=self.vdw_max_distance_um * 1e-6, rolling_friction=self.rolling_friction,
+            twisting_resistance=self.twisting_resistance,
         )
 
 

@@ -133,6 +133,16 @@ class RadiusClasses:
         lo, hi = self.bounds(first)[0], self.bounds(last)[1]
         return viscoelastic_damping(material, math.sqrt(material.particle_mass(lo) * material.particle_mass(hi)))
 
+    def pair_radius(self, k: int, l: int) -> float:
+        """R* (m) of type pair (k, l) from the classes' geometric-mean radii."""
+        r_k, r_l = math.sqrt(math.prod(self.bounds(k))), math.sqrt(math.prod(self.bounds(l)))
+        return r_k * r_l / (r_k + r_l)
+
+    def wall_radius(self, group: int) -> float:
+        """R* = R (m) of wall group `group` (0-based): the geometric mean of its radius range."""
+        first, last = self.wall_groups[group]
+        return math.sqrt(self.bounds(first)[0] * self.bounds(last)[1])
+
     def pair_cutoff(self, material: Material, k: int, l: int) -> float:
         """Centre-distance cutoff of the van der Waals overlay for type pair (k, l) (m)."""
         return self.bounds(k)[1] + self.bounds(l)[1] + material.vdw_max_distance
@@ -189,12 +199,34 @@ def wall_classes(material: Material, edges: list[float], speed: float,
     return tuple(greedy(high))
 
 
-def granular_model(material: Material, eta0: float, cohesive: bool | None = None) -> str:
+#: overlap (in R*) at which the constant LAMMPS rolling spring matches the engine's k_t(xi)
+ROLLING_REFERENCE_OVERLAP = 0.005
+
+
+def resistance_models(material: Material, r_eff: float) -> str:
+    """`rolling sds k gamma mu_r twisting marshall` for contacts of effective radius `r_eff` (m),
+    or "" without rolling / twisting resistance (docs/lammps.md: what matches the engine).
+
+    LAMMPS's k_roll and gamma_roll are constants; the engine's are the Mindlin k_t = 8 G* sqrt(R* xi)
+    and dashpot A_t sqrt(R* xi): they are taken at xi = ROLLING_REFERENCE_OVERLAP R*.
+    """
+    words = []
+    if material.rolling_friction > 0:
+        root = r_eff * math.sqrt(ROLLING_REFERENCE_OVERLAP)
+        words.append(f"rolling sds {8.0 * material.effective_shear_modulus * root:.10g} "
+                     f"{material.tangential_dissipation * root:.10g} {material.rolling_friction:.10g}")
+    if material.twisting_resistance:
+        words.append("twisting marshall")
+    return " ".join(words)
+
+
+def granular_model(material: Material, eta0: float, cohesive: bool | None = None, r_eff: float = 0.0) -> str:
     """The sub-model list of `pair_coeff i j granular ...` or `fix wall/gran granular ...` (SI units).
 
     Normal: hertz/material E eta_0 nu (or jkr E eta_0 nu gamma when cohesive); damping viscoelastic;
     tangential mindlin with k_t from E and nu (NULL), x_gamma_t = 1 and friction mu. Without
-    cohesion `limit_damping` keeps the normal force repulsive, as SPEC 2.1's max(0, ...).
+    cohesion `limit_damping` keeps the normal force repulsive, as SPEC 2.1's max(0, ...). With
+    rolling / twisting resistance `resistance_models` at `r_eff` (m), the contacts' R*.
     """
     cohesive = material.surface_energy > 0 if cohesive is None else cohesive
     elastic = f"{material.youngs_modulus:.10g} {eta0:.10g} {material.poisson_ratio:.10g}"
@@ -205,6 +237,8 @@ def granular_model(material: Material, eta0: float, cohesive: bool | None = None
     else:
         normal = f"hertz/material {elastic}"
     line = f"{normal} damping viscoelastic tangential mindlin NULL 1.0 {material.friction:.10g}"
+    if material.contact_resistance:
+        line += " " + resistance_models(material, r_eff)
     if not cohesive:
         line += " limit_damping"
     return line
@@ -246,10 +280,12 @@ def pair_coeff_commands(material: Material, classes: RadiusClasses, cohesive: bo
     pairs = [(k, l) for k in kinds for l in kinds if l >= k]
     hybrid = material.surface_energy > 0
     sub = "granular " if hybrid else ""
-    lines = [] if present is None else [
-        f"pair_coeff * * {sub}{granular_model(material, classes.pair_damping(material, 1, 1), cohesive)}"]
-    lines += [f"pair_coeff {k} {l} {sub}{granular_model(material, classes.pair_damping(material, k, l), cohesive)}"
-              for k, l in pairs]
+
+    def model(k: int, l: int) -> str:
+        return granular_model(material, classes.pair_damping(material, k, l), cohesive, classes.pair_radius(k, l))
+
+    lines = [] if present is None else [f"pair_coeff * * {sub}{model(1, 1)}"]
+    lines += [f"pair_coeff {k} {l} {sub}{model(k, l)}" for k, l in pairs]
     if not hybrid:
         return lines
     # lepton parses its expression at every pair_coeff (milliseconds), so the cutoffs go by blocks of
@@ -277,7 +313,8 @@ def wall_fix_commands(material: Material, classes: RadiusClasses, fix_id: str, s
                       cohesive: bool) -> list[str]:
     """One `fix <fix_id>_g wall_g <style> granular <model> <wall_args>` per wall group, with its damping."""
     return [f"fix {fix_id}_{g} wall_{g} {style} granular "
-            f"{granular_model(material, classes.wall_damping(material, g - 1), cohesive)} {wall_args}"
+            f"{granular_model(material, classes.wall_damping(material, g - 1), cohesive, classes.wall_radius(g - 1))}"
+            f" {wall_args}"
             for g in range(1, len(classes.wall_groups) + 1)]
 
 
