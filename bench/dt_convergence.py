@@ -99,7 +99,8 @@ def figure(path: Path, out: Path) -> None:
     for r in rows:
         gamma = r.get("gamma_J_m2", r.get("gamma_mJ_m2"))
         groups.setdefault((r["case"], gamma), {}).setdefault(r["seed"], {})[r["dt_factor"]] = r
-    keys = sorted({k for r in rows for k, v in r.items() if k not in skip and isinstance(v, (int, float))})
+    keys = sorted({k for r in rows for k, v in r.items()
+                   if k not in skip and isinstance(v, (int, float)) and not isinstance(v, bool)})
     fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.0), squeeze=False)
     for ax, key in zip(axes[0], keys):
         for (case, gamma), seeds in sorted(groups.items(), key=str):

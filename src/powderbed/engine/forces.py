@@ -74,7 +74,8 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
     (particle i) of list entry p. ``spring``: (3, P) tangential springs (m).
     ``scratch``: (chunks, SCRATCH_FIELDS, >= scratch_width) work space.
 
-    ``reach_extra``: interaction range beyond contact (m), D_max when cohesive else 0.
+    ``reach_extra``: interaction range beyond contact (m): max(D_max, the JKR pull-off distance
+    xi_t of the largest pair) when cohesive, else 0.
     ``worst_overlap[c]`` receives the largest xi / min(R_i, R_j) above ``overlap_limit``
     met by chunk c (0 if none); with cohesion xi is counted beyond the pair's adhesive
     equilibrium overlap (``laws.overlap_beyond_equilibrium``).
@@ -336,7 +337,7 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
 @njit(cache=True, fastmath=FAST, inline="always")
 def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm,
                    cohesive_material, reach_extra, dt, resist):
-    """Force and torque (6-tuple) of all walls on particle i, updating its wall history.
+    """Force and torque of all walls on particle i, updating its wall history (a 7-tuple, below).
 
     ``cohesive_material`` (a compile-time constant where called) gates ``wall_cohesive``;
     ``resist``: rolling / twisting resistance (a constant in the cohesive copies).
