@@ -15,7 +15,7 @@ import math
 import time
 from pathlib import Path
 
-from powderbed import __version__
+from powderbed import __version__, atomic
 from powderbed.study.figures import FigureFile
 from powderbed.study.tables import StudyResults, layer_rows, strip_rows
 
@@ -193,9 +193,7 @@ blade, removed behind x = 0, removed past x = L; every category in layers.csv).<
 </html>
 """
     path = study_dir / REPORT_NAME
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(page, encoding="utf-8")
-    tmp.replace(path)
+    atomic.write_text(path, page)
     return path
 
 
