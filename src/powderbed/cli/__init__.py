@@ -17,6 +17,7 @@ _SUBCOMMANDS = [
     ("powderbed.cli.convert", "convert"),
     ("powderbed.cli.study", "study"),
     ("powderbed.cli.report", "report"),
+    ("powderbed.cli.repose", "repose"),
 ]
 
 
