@@ -140,8 +140,10 @@ def plot_sweep(path: Path, rows: list[dict]) -> Path:
                 ax.plot([r["rolling_friction"] for r in flat], [0.0] * len(flat), "x", color=line[0].get_color())
         ax.set_title(f"gamma = {gamma:g} mJ/m^2", fontsize=9)
         ax.set_xlabel("rolling friction mu_r")
-        ax.set_ylim(0, 1.15 * top)
+        ax.set_ylim(-3.0, 1.15 * top)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("angle of repose (deg)")
     axes[0][0].legend(fontsize=8)
+    fig.text(0.01, -0.08, "error bars: fit standard error; open triangle: column left standing (lower bound); "
+             "cross at 0: no heap", fontsize=7)
     return _save(fig, path, write_bytes)
