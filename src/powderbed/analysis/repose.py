@@ -245,7 +245,7 @@ def plot_profile(path: Path, x: np.ndarray, h: np.ndarray, fit: ReposeFit, posit
     ax.set_ylabel("z (mm)")
     ax.set_aspect("equal")
     ax.set_xlim(x[0] * mm, x[-1] * mm)
-    ax.set_ylim(0, max(fit.heap_height_m * 1.3, 1e-6) * mm)
+    ax.set_ylim(0, max(fit.heap_height_m * 1.3, 0.12 * (x[-1] - x[0])) * mm)
     note = {"too steep": f"flank too steep to fit: angle > {fit.steeper_than_deg:.0f}°",
             "no heap": f"no heap: H = {fit.heap_height_m * mm:.3f} mm < {fit.min_height_m * mm:.3f} mm"}.get(fit.status)
     if note:

@@ -529,8 +529,9 @@ def _finish(cfg: ReposeConfig, sim, run: RunDir, metadata: dict, wall: float, at
     p = cfg.parameters()
     plot_profile(run.path / PROFILE_PNG, x, h, fit, positions, radii,
                  title=f"mu = {p['friction']:g}, mu_r = {p['rolling_friction']:g}, gamma = "
-                       f"{p['surface_energy_mJ_m2']:g} mJ/m^2: {describe_angle(fit.to_dict())} "
-                       f"(left {fit.left.angle_deg:.1f}, right {fit.right.angle_deg:.1f})")
+                       f"{p['surface_energy_mJ_m2']:g} mJ/m^2: {describe_angle(fit.to_dict())}"
+                       + (f" (left {fit.left.angle_deg:.1f}, right {fit.right.angle_deg:.1f})"
+                          if fit.status == "fitted" else ""))
     translational, speeds = _speeds(sim)
     summary = {
         **fit.to_dict(),
