@@ -68,19 +68,19 @@ def main(argv=None) -> dict:
     sim.step(20)
     numba.set_num_threads(args.threads)
     lst, p = sim._list, sim._p  # the kernels' own arrays (a profile, not an API use)
-    n, listed = len(p), int(lst["neighbours"].size)
-    n_chunks = lst["part_bounds"].shape[0] - 1
-    pair_args = (p.kinematics, lst["row_start"], lst["neighbours"], lst["owner"], lst["spring"], lst["flags"],
-                 lst["radius_jkr"], lst["bounds"], lst["buf"], lst["scratch"], sim._prm, sim._cohesive, lst["reach"],
-                 DT, sim._box.periodic, sim._box.lengths, sim.max_overlap_fraction, np.zeros(lst["bounds"].size - 1))
+    n, listed = len(p), int(lst.neighbours.size)
+    n_chunks = lst.part_bounds.shape[0] - 1
+    pair_args = (p.kinematics, lst.row_start, lst.neighbours, lst.owner, lst.spring, lst.flags,
+                 lst.radius_jkr, lst.bounds, lst.buf, lst.scratch, sim._prm, sim._cohesive, lst.reach,
+                 DT, sim._box.periodic, sim._box.lengths, sim.max_overlap_fraction, np.zeros(lst.bounds.size - 1))
     finish_args = (p.velocities, p.omegas, p.kinematics, p.masses, p.inertia, p.inv_mass, p.inv_inertia, p.force,
-                   p.torque, lst["buf"], lst["spans"], sim._gravity, sim._wall_kind, sim._wall_geometry,
+                   p.torque, lst.buf, lst.spans, sim._gravity, sim._wall_kind, sim._wall_geometry,
                    sim._wall_velocity, sim._wall_cohesive(), p.wall_spring, p.wall_flags, p.wall_radius_jkr, sim._prm,
-                   sim._cohesive, lst["reach"], DT, DT, True, False, sim._box.periodic, sim._box.lo, sim._box.lengths,
-                   p.reference, 0.5 * sim._skin, sim._removal_lo, sim._removal_hi, lst["part_bounds"],
+                   sim._cohesive, lst.reach, DT, DT, True, False, sim._box.periodic, sim._box.lo, sim._box.lengths,
+                   p.reference, 0.5 * sim._skin, sim._removal_lo, sim._removal_hi, lst.part_bounds,
                    np.zeros(n_chunks), np.zeros(n_chunks, np.int64), np.zeros(n_chunks, np.int64), np.zeros(n_chunks))
     state = [a for a in (p.kinematics, p.velocities, p.omegas, p.wall_spring, p.wall_flags, p.wall_radius_jkr,
-                         lst["spring"], lst["flags"], lst["radius_jkr"], lst["buf"])]
+                         lst.spring, lst.flags, lst.radius_jkr, lst.buf)]
     saved = [a.copy() for a in state]
 
     def restore():

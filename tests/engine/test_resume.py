@@ -102,7 +102,7 @@ def test_resume_with_rolling_and_twisting_resistance_is_bit_identical(tmp_path, 
         other.step(LOCKSTEP_STEPS)
         assert_same(sim, other, f"after resume point {point} (step {sim.step_count})")
     assert rebuild_points >= 2
-    assert sim._list["spring"].shape[0] == 7 and np.any(sim._list["spring"][3:] != 0)
+    assert sim._list.spring.shape[0] == 7 and np.any(sim._list.spring[3:] != 0)
     assert sim._p.wall_spring.shape[2] == 7
     if gamma > 0:  # the cohesive powder stays stuck to the substrate, with its rolling springs
         assert np.any(sim._p.wall_spring[:, :, 3:] != 0)

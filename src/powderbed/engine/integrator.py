@@ -17,6 +17,7 @@ from numba import njit, prange
 
 from powderbed.engine.forces import pair_forces, particle_force
 from powderbed.engine.laws import P_MU_ROLL, P_TWIST
+from powderbed.engine.structures import Bodies, Domain, PairList, WallSet
 from powderbed.engine.walls import KIND_BLADE
 
 STATUS_DONE = 0
@@ -230,96 +231,93 @@ def _fill_kinematics(positions, radii, velocities, omegas, kin):
         kin[i, 3] = radii[i]
 
 
-def compute_forces(positions, velocities, omegas, radii, kin, masses, inertia, inv_mass, inv_inertia, force, torque,
-                   row_start, neighbours, owner, spring, flags, radius_jkr, bounds, spans, buf, scratch, prm, cohesive,
-                   reach_extra, periodic, box_lo, box_len, overlap_limit, gravity, wall_kind, wall_geometry, wall_velocity,
-                   wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, part_bounds, reference):
+def compute_forces(bodies: Bodies, radii, pairs: PairList, walls: WallSet, domain: Domain, prm, cohesive,
+                   overlap_limit):
     """Forces and torques at the current state, contact history not advanced (dt = 0).
 
     Returns the largest overlap / radius met. (A Python function: the two kernels are then
     compiled once, for this call and for ``advance``, instead of a second time inside it.)
     """
-    n_chunks = part_bounds.shape[0] - 1
-    worst_pair = np.zeros(bounds.shape[0] - 1)
+    b, q, w, g = bodies, pairs, walls, domain
+    n_chunks = q.part_bounds.shape[0] - 1
+    worst_pair = np.zeros(q.bounds.shape[0] - 1)
     worst_wall = np.zeros(n_chunks)
     unused = np.zeros(n_chunks, dtype=np.int64)
-    _fill_kinematics(positions, radii, velocities, omegas, kin)
-    pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, prm, cohesive,
-                reach_extra, 0.0, periodic, box_len, overlap_limit, worst_pair)
+    _fill_kinematics(b.positions, radii, b.velocities, b.omegas, b.kinematics)
+    pair_forces(b.kinematics, q.row_start, q.neighbours, q.owner, q.spring, q.flags, q.radius_jkr, q.bounds, q.buf,
+                q.scratch, prm, cohesive, q.reach, 0.0, g.periodic, g.lengths, overlap_limit, worst_pair)
     # no kick (kick_dt = 0) and no drift: the removal bounds and skin are not consulted
-    finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia, force, torque, buf, spans,
-                gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags,
-                wall_radius_jkr, prm, cohesive, reach_extra, 0.0, 0.0, False, False, periodic, box_lo, box_len, reference,
-                np.inf, box_lo, box_lo, part_bounds, worst_wall, unused, unused, np.zeros(n_chunks))
+    finish_step(b.velocities, b.omegas, b.kinematics, b.masses, b.inertia, b.inv_mass, b.inv_inertia, b.force,
+                b.torque, q.buf, q.spans, g.gravity, w.kind, w.geometry, w.velocity, w.cohesive, b.wall_spring,
+                b.wall_flags, b.wall_radius_jkr, prm, cohesive, q.reach, 0.0, 0.0, False, False, g.periodic, g.lo,
+                g.lengths, b.reference, np.inf, g.lo, g.lo, q.part_bounds, worst_wall, unused, unused,
+                np.zeros(n_chunks))
     return max(worst_pair.max(), worst_wall.max())
 
 
 @njit(cache=True)
-def _advance_steps(n_steps, step_offset, resume_after_drift, velocities, omegas, kin, masses, inertia, inv_mass,
-                   inv_inertia, force, torque, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, spans,
-                   buf, scratch, prm, cohesive, reach_extra, dt, periodic, box_lo, box_len, overlap_limit, gravity, wall_kind,
-                   wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, part_bounds,
-                   reference, half_skin, removal_lo, removal_hi, energy_limit):
-    """``advance`` without copying the positions out of ``kin``."""
-    n_chunks = part_bounds.shape[0] - 1
+def _advance_steps(n_steps, step_offset, resume_after_drift, b, q, w, g, prm, cohesive, c):
+    """``advance`` without copying the positions out of ``kin``: the named structures
+    (b: Bodies, q: PairList, w: WallSet, g: Domain, c: StepControls) unpacked into the kernels."""
+    kin = b.kinematics
+    dt = c.dt
+    n_chunks = q.part_bounds.shape[0] - 1
     flags_out = np.zeros(n_chunks, dtype=np.int64)
     bad_out = np.zeros(n_chunks, dtype=np.int64)
     energy_out = np.zeros(n_chunks)
-    worst_pair = np.zeros(bounds.shape[0] - 1)
+    worst_pair = np.zeros(q.bounds.shape[0] - 1)
     worst_wall = np.zeros(n_chunks)
     if n_steps == 0:
         return STATUS_DONE, 0, 0.0
     if not resume_after_drift:
-        kick_drift(velocities, omegas, force, torque, inv_mass, inv_inertia, dt, periodic, box_lo, box_len,
-                   reference, half_skin, removal_lo, removal_hi, part_bounds, flags_out, kin)
-        _move_blades(wall_kind, wall_geometry, wall_velocity, dt)
+        kick_drift(b.velocities, b.omegas, b.force, b.torque, b.inv_mass, b.inv_inertia, dt, g.periodic, g.lo,
+                   g.lengths, b.reference, c.half_skin, g.removal_lo, g.removal_hi, q.part_bounds, flags_out, kin)
+        _move_blades(w.kind, w.geometry, w.velocity, dt)
         if flags_out.max() > 0:
             return STATUS_REBUILD, 0, 0.0
     for step in range(n_steps):
-        pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, prm,
-                    cohesive, reach_extra, dt, periodic, box_len, overlap_limit, worst_pair)
+        pair_forces(kin, q.row_start, q.neighbours, q.owner, q.spring, q.flags, q.radius_jkr, q.bounds, q.buf,
+                    q.scratch, prm, cohesive, q.reach, dt, g.periodic, g.lengths, c.overlap_limit, worst_pair)
         start_next = step < n_steps - 1
         check_energy = (step_offset + step + 1) % ENERGY_CHECK_EVERY == 0
-        finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia, force, torque, buf,
-                    spans, gravity, wall_kind, wall_geometry, wall_velocity,
-                    wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm, cohesive, reach_extra, dt, dt, start_next,
-                    check_energy, periodic, box_lo, box_len, reference, half_skin, removal_lo, removal_hi,
-                    part_bounds, worst_wall, bad_out, flags_out, energy_out)
+        finish_step(b.velocities, b.omegas, kin, b.masses, b.inertia, b.inv_mass, b.inv_inertia, b.force, b.torque,
+                    q.buf, q.spans, g.gravity, w.kind, w.geometry, w.velocity, w.cohesive, b.wall_spring,
+                    b.wall_flags, b.wall_radius_jkr, prm, cohesive, q.reach, dt, dt, start_next, check_energy,
+                    g.periodic, g.lo, g.lengths, b.reference, c.half_skin, g.removal_lo, g.removal_hi,
+                    q.part_bounds, worst_wall, bad_out, flags_out, energy_out)
         if bad_out.max() > 0:
             return STATUS_NOT_FINITE, step + 1, 0.0
         worst = max(worst_pair.max(), worst_wall.max())
-        if worst > overlap_limit:
+        if worst > c.overlap_limit:
             return STATUS_OVERLAP, step + 1, worst
         if check_energy:
             e = energy_out.sum()
-            if e > energy_limit:
+            if e > c.energy_limit:
                 return STATUS_ENERGY, step + 1, e
         if start_next:
-            _move_blades(wall_kind, wall_geometry, wall_velocity, dt)
+            _move_blades(w.kind, w.geometry, w.velocity, dt)
             if flags_out.max() > 0:
                 return STATUS_REBUILD, step + 1, 0.0
     return STATUS_DONE, n_steps, 0.0
 
+
 @njit(cache=True)
-def advance(n_steps, step_offset, resume_after_drift, positions, velocities, omegas, kin, masses, inertia, inv_mass,
-            inv_inertia, force, torque, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, spans, buf,
-            scratch, prm, cohesive, reach_extra, dt, periodic, box_lo, box_len, overlap_limit, gravity, wall_kind, wall_geometry,
-            wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, part_bounds, reference, half_skin,
-            removal_lo, removal_hi, energy_limit):
+def advance(n_steps, step_offset, resume_after_drift, bodies, pairs, walls, domain, prm, cohesive, controls):
     """Run up to ``n_steps`` velocity-Verlet steps.
 
+    ``bodies``: :class:`Bodies`; ``pairs``: :class:`PairList`; ``walls``: :class:`WallSet`;
+    ``domain``: :class:`Domain`; ``prm``: ``laws.law_parameters``; ``cohesive``: JKR and
+    van der Waals on; ``controls``: :class:`StepControls` (dt and the guards).
     ``step_offset``: steps completed before this call (for the periodic energy check).
     Returns (status, steps completed, detail): detail is the overlap ratio (STATUS_OVERLAP)
     or the kinetic energy (STATUS_ENERGY). On STATUS_REBUILD the next step's kick and drift
     are done; call again with ``resume_after_drift`` after the rebuild. The steps move the
-    positions in ``kin`` (one array less to stream per step); ``positions`` receives them at the end.
+    positions in ``bodies.kinematics`` (one array less to stream per step);
+    ``bodies.positions`` receives them at the end.
     """
-    result = _advance_steps(n_steps, step_offset, resume_after_drift, velocities, omegas, kin, masses, inertia,
-                            inv_mass, inv_inertia, force, torque, row_start, neighbours, owner, spring, flags,
-                            radius_jkr, bounds, spans, buf, scratch, prm, cohesive, reach_extra, dt, periodic, box_lo, box_len,
-                            overlap_limit, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring,
-                            wall_flags, wall_radius_jkr, part_bounds, reference, half_skin, removal_lo, removal_hi,
-                            energy_limit)
+    result = _advance_steps(n_steps, step_offset, resume_after_drift, bodies, pairs, walls, domain, prm, cohesive,
+                            controls)
+    positions, kin = bodies.positions, bodies.kinematics
     for i in range(positions.shape[0]):
         for d in range(3):
             positions[i, d] = kin[i, d]

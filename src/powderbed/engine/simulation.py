@@ -42,6 +42,7 @@ from powderbed.engine.laws import (
     spring_rows,
 )
 from powderbed.engine.state import ParticleArrays
+from powderbed.engine.structures import PAIR_LIST_STATE_FIELDS, Domain, PairList, StepControls, WallSet
 from powderbed.engine.walls import BladeWall, PlaneWall, wall_arrays, walls_from_arrays
 from powderbed.io.frame import Box, ParticleFrame
 from powderbed.materials import GRAVITY, Material
@@ -52,7 +53,7 @@ STATE_FORMAT = "powderbed.engine.state/1"
 #: bonds per particle in the energy guard's adhesion budget (half of twelve neighbours, plus margin for walls)
 BONDS_PER_PARTICLE = 7
 #: arrays of the Verlet list held in a state (the rest is derived from them)
-LIST_STATE_KEYS = ("row_start", "neighbours", "spring", "flags", "radius_jkr")
+LIST_STATE_KEYS = PAIR_LIST_STATE_FIELDS
 
 #: with threads=None, one thread per this many particles (at most all numba threads)
 PARTICLES_PER_THREAD = 2000
@@ -134,7 +135,7 @@ class Simulation:
             raise ValueError("periodic=(.., .., True): the z axis cannot be periodic (gravity acts along it)")
         self._gravity = _as_array(gravity, (3,), "gravity")
         self._dt: float | None = None
-        self._list: dict | None = None
+        self._list: PairList | None = None
         if dt is not None:
             self.dt = dt
         self.threads = threads
@@ -360,7 +361,7 @@ class Simulation:
             return 0.0
         self._ensure_list()
         lst = self._list
-        n = neighbours.count_contacts(self._p.positions, self._p.radii, lst["row_start"], lst["neighbours"],
+        n = neighbours.count_contacts(self._p.positions, self._p.radii, lst.row_start, lst.neighbours,
                                       self._box.periodic, self._box.lengths)
         return 2.0 * n / len(self._p)
 
@@ -403,8 +404,8 @@ class Simulation:
     def _invalidate_list(self) -> None:
         if self._list is not None:
             lst = self._list
-            self._pending_history = history.export_active(lst["row_start"], lst["neighbours"], self._p.ids,
-                                                          lst["spring"], lst["flags"], lst["radius_jkr"])
+            self._pending_history = history.export_active(lst.row_start, lst.neighbours, self._p.ids, lst.spring,
+                                                          lst.flags, lst.radius_jkr)
             self._list = None
 
     def _ensure_list(self) -> None:
@@ -466,36 +467,38 @@ class Simulation:
 
     def _install_list(self, arrays: dict, reach: float) -> None:
         """Make ``arrays`` (LIST_STATE_KEYS) the Verlet list, with the derived work split."""
-        row_start = arrays["row_start"]
-        self._list = dict(arrays, reach=reach,
-                          owner=np.repeat(np.arange(len(self._p), dtype=arrays["neighbours"].dtype),
-                                          np.diff(row_start)))
+        row_start, nbr = arrays["row_start"], arrays["neighbours"]
+        owner = np.repeat(np.arange(len(self._p), dtype=nbr.dtype), np.diff(row_start))
+        self._list = PairList(row_start=row_start, neighbours=nbr, owner=owner, spring=arrays["spring"],
+                              flags=arrays["flags"], radius_jkr=arrays["radius_jkr"], bounds=None, spans=None,
+                              buf=None, scratch=None, part_bounds=None, reach=float(reach))
         self._split_work()
 
     def _split_work(self) -> None:
+        """Share the pairs and the particles out over ``self.threads`` (with their buffers)."""
         lst = self._list
         n = len(self._p)
-        lst["bounds"], lst["spans"] = neighbours.split_rows(lst["row_start"], lst["neighbours"], self.threads)
-        lst["part_bounds"] = np.linspace(0, n, self.threads + 1).astype(np.int64)
-        lst["buf"] = np.zeros((self.threads, n, 6))
-        lst["scratch"] = np.zeros((self.threads, SCRATCH_FIELDS, scratch_width(lst["row_start"])))
+        bounds, spans = neighbours.split_rows(lst.row_start, lst.neighbours, self.threads)
+        self._list = lst._replace(
+            bounds=bounds, spans=spans, part_bounds=np.linspace(0, n, self.threads + 1).astype(np.int64),
+            buf=np.zeros((self.threads, n, 6)),
+            scratch=np.zeros((self.threads, SCRATCH_FIELDS, scratch_width(lst.row_start))))
 
     # ---------------------------------------------------------------- stepping
     def _wall_cohesive(self) -> np.ndarray:
         return self._wall_cohesion & self._cohesive
 
+    def _wall_set(self) -> WallSet:
+        return WallSet(self._wall_kind, self._wall_geometry, self._wall_velocity, self._wall_cohesive())
+
+    def _domain(self) -> Domain:
+        return Domain(self._box.periodic, self._box.lo, self._box.lengths, self._gravity, self._removal_lo,
+                      self._removal_hi)
+
     def _evaluate_forces(self) -> float:
         """Forces at the current state without advancing the contact history."""
-        lst = self._list
-        p = self._p
-        return compute_forces(p.positions, p.velocities, p.omegas, p.radii, p.kinematics, p.masses, p.inertia,
-                              p.inv_mass, p.inv_inertia, p.force, p.torque, lst["row_start"], lst["neighbours"],
-                              lst["owner"], lst["spring"], lst["flags"], lst["radius_jkr"], lst["bounds"], lst["spans"],
-                              lst["buf"], lst["scratch"],
-                              self._prm, self._cohesive, lst["reach"], self._box.periodic,
-                              self._box.lo, self._box.lengths, self.max_overlap_fraction, self._gravity,
-                              self._wall_kind, self._wall_geometry, self._wall_velocity, self._wall_cohesive(),
-                              p.wall_spring, p.wall_flags, p.wall_radius_jkr, lst["part_bounds"], p.reference)
+        return compute_forces(self._p.bodies(), self._p.radii, self._list, self._wall_set(), self._domain(),
+                              self._prm, self._cohesive, self.max_overlap_fraction)
 
     def _available_energy(self) -> float:
         """Kinetic + gravitational (above the lowest particle or plane) + moving-wall energy +
@@ -586,17 +589,10 @@ class Simulation:
         self.step(int(round(duration / self.dt)), callback, callback_every)
 
     def _advance(self, n_steps: int, resume: bool, energy_limit: float):
-        lst = self._list
-        p = self._p
-        return advance(n_steps, self.step_count, resume, p.positions, p.velocities, p.omegas, p.kinematics, p.masses,
-                       p.inertia, p.inv_mass, p.inv_inertia, p.force, p.torque, lst["row_start"], lst["neighbours"],
-                       lst["owner"], lst["spring"], lst["flags"], lst["radius_jkr"], lst["bounds"], lst["spans"],
-                       lst["buf"], lst["scratch"],
-                       self._prm, self._cohesive, lst["reach"], self._dt, self._box.periodic,
-                       self._box.lo, self._box.lengths, self.max_overlap_fraction, self._gravity, self._wall_kind,
-                       self._wall_geometry, self._wall_velocity, self._wall_cohesive(), p.wall_spring, p.wall_flags,
-                       p.wall_radius_jkr, lst["part_bounds"], p.reference, 0.5 * self._skin, self._removal_lo,
-                       self._removal_hi, energy_limit)
+        controls = StepControls(float(self._dt), float(self.max_overlap_fraction), 0.5 * self._skin,
+                                float(energy_limit))
+        return advance(n_steps, self.step_count, resume, self._p.bodies(), self._list, self._wall_set(),
+                       self._domain(), self._prm, self._cohesive, controls)
 
     def _raise_unstable(self, status: int, detail: float) -> None:
         reason = {
@@ -643,8 +639,8 @@ class Simulation:
             state[f"particle_{key}"] = value
         if self._list is not None:
             lst = self._list
-            entries = history.export_active(lst["row_start"], lst["neighbours"], self._p.ids, lst["spring"],
-                                            lst["flags"], lst["radius_jkr"])
+            entries = history.export_active(lst.row_start, lst.neighbours, self._p.ids, lst.spring, lst.flags,
+                                            lst.radius_jkr)
         elif self._pending_history is not None:
             entries = self._pending_history
         else:
@@ -658,8 +654,8 @@ class Simulation:
             # but could order them differently (contacts first at the time of the build), and
             # the force sums would then differ in round-off
             for key in LIST_STATE_KEYS:
-                state[f"list_{key}"] = self._list[key].copy()
-            state["list_reach"] = float(self._list["reach"])
+                state[f"list_{key}"] = getattr(self._list, key).copy()
+            state["list_reach"] = float(self._list.reach)
         return state
 
     @classmethod

@@ -6,6 +6,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from powderbed.engine.structures import Bodies
+
 
 #: columns of ParticleArrays.kinematics: x, y, z, R, v_x, v_y, v_z, w_x, w_y, w_z
 KIN_COLUMNS = 10
@@ -73,6 +75,12 @@ class ParticleArrays:
                    np.zeros((n, 3)), positions.copy(), kinematics(positions, radii, velocities, omegas),
                    np.zeros((n, n_walls, spring_rows)),
                    np.zeros((n, n_walls), dtype=np.uint8), np.zeros((n, n_walls)))
+
+    def bodies(self) -> Bodies:
+        """The kernels' view of these arrays (no copy)."""
+        return Bodies(self.positions, self.velocities, self.omegas, self.kinematics, self.masses, self.inertia,
+                      self.inv_mass, self.inv_inertia, self.force, self.torque, self.reference, self.wall_spring,
+                      self.wall_flags, self.wall_radius_jkr)
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])
