@@ -170,3 +170,30 @@ def test_a_sweep_writes_its_table_and_figure_and_skips_finished_points(tmp_path)
     other = cfg.with_updates({"phases.gate_velocity_mm_s": 30.0})
     with pytest.raises(ConfigError, match="another config"):
         run_sweep(other, tmp_path / "sweep")
+
+
+def test_an_interrupted_run_resumes_to_the_same_heap_bit_for_bit(tmp_path):
+    import os
+    import signal
+
+    from powderbed.io import read_frame
+    from powderbed.scenarios.spreading import RunInterrupted
+
+    cfg = ReposeConfig().with_updates({**TINY, "material.rolling_friction": 0.3})
+    full = run_repose(cfg, tmp_path / "full")
+
+    sent = []
+
+    def interrupt_in_the_release(status):  # Ctrl-C once the gates move
+        if status["phase"] == "release" and not sent:
+            sent.append(status["step"])
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(RunInterrupted):
+        run_repose(cfg, tmp_path / "cut", progress=interrupt_in_the_release)
+    assert (tmp_path / "cut" / "checkpoint.h5").is_file()
+    resumed = run_repose(None, tmp_path / "cut", resume=True)
+    assert resumed["steps"] == full["steps"] and resumed["angle_deg"] == full["angle_deg"]
+    a, b = read_frame(tmp_path / "full" / "final.h5"), read_frame(tmp_path / "cut" / "final.h5")
+    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.velocities, b.velocities)
+    assert not (tmp_path / "cut" / "checkpoint.h5").exists()
