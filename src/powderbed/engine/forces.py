@@ -29,8 +29,12 @@ from powderbed.engine.laws import (
 from powderbed.engine.neighbours import minimum_image
 from powderbed.engine.walls import KIND_BLADE, wall_contact
 
-# Safe fast-math subset: no assumptions about NaN/inf (the stability guard relies on them).
-FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+# No fast-math: with it (nsz, arcp, contract, afn, reassoc) a kernel compiled in the running
+# process and the same kernel loaded from numba's on-disk cache computed different last bits
+# (LLVM contracts and reassociates differently when it sees the callees' IR), so a run started
+# on a cold cache and resumed on a warm one diverged (docs/engine.md, "Reproducibility").
+# IEEE arithmetic leaves LLVM no such choice; the pair loop still vectorises.
+FAST = False
 
 
 #: pairs per block of the vectorised (non-cohesive) pair loop
