@@ -123,7 +123,14 @@ TINY = {"powder.solid_volume_mm3": 0.006, "powder.psd.min_um": 30.0, "powder.psd
         "numerics.threads": 1, "output.vtk": False}
 
 
-def test_a_tiny_run_writes_its_outputs_and_rolling_friction_steepens_the_heap(tmp_path):
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory):
+    """The tiny heap without rolling resistance or cohesion (mu = 0.5): low, or none at all."""
+    return run_repose(ReposeConfig().with_updates({**TINY, "material.rolling_friction": 0.0}),
+                      tmp_path_factory.mktemp("plain") / "run")
+
+
+def test_a_tiny_run_writes_its_outputs_and_rolling_friction_steepens_the_heap(tmp_path, plain):
     run_dir = tmp_path / "rolling"
     args = ["repose", "-o", str(run_dir), "--set", "material.rolling_friction=0.3"]
     for key, value in TINY.items():
@@ -143,7 +150,6 @@ def test_a_tiny_run_writes_its_outputs_and_rolling_friction_steepens_the_heap(tm
     again = CliRunner().invoke(main, args)
     assert again.exit_code == 2 and "--force" in again.output
 
-    plain = run_repose(ReposeConfig().with_updates({**TINY, "material.rolling_friction": 0.0}), tmp_path / "plain")
     # the same seed without rolling resistance: a lower heap, or none at all
     assert summary["angle_deg"] > 14.0
     if plain["status"] == "fitted":
@@ -151,6 +157,19 @@ def test_a_tiny_run_writes_its_outputs_and_rolling_friction_steepens_the_heap(tm
     else:
         assert plain["status"] == "no heap"
     assert plain["heap_height_mm"] < summary["heap_height_mm"]
+
+
+def test_cohesion_steepens_the_heap(tmp_path, plain):
+    # calibration sweep (docs/calibration.md): mu 0.5, mu_r 0: 3.4 deg at gamma = 0, 15.3 deg at 0.02 mJ/m^2
+    cohesive = run_repose(ReposeConfig().with_updates({**TINY, "material.rolling_friction": 0.0,
+                                                       "material.surface_energy_mJ_m2": 0.02}), tmp_path / "g")
+    assert cohesive["heap_height_mm"] > plain["heap_height_mm"]
+    if cohesive["status"] == "fitted":
+        assert cohesive["angle_deg"] > 10.0
+        if plain["status"] == "fitted":
+            assert cohesive["angle_deg"] > plain["angle_deg"] + 5.0
+    else:
+        assert cohesive["status"] == "too steep"
 
 
 def test_a_sweep_writes_its_table_and_figure_and_skips_finished_points(tmp_path):
