@@ -470,6 +470,11 @@ def _dotted_keys(model: type[BaseModel], prefix: str = "") -> list[str]:
 _ALL_DOTTED_KEYS = _dotted_keys(ScenarioConfig)
 
 
+def scenario_keys() -> tuple[str, ...]:
+    """Every dotted key of a scenario config that holds a value (not a section), e.g. "material.friction"."""
+    return tuple(_ALL_DOTTED_KEYS)
+
+
 def config_from_dict(data: dict, source: str = "config") -> ScenarioConfig:
     """Validate a nested dict (as read from TOML); raise ConfigError naming the offending key."""
     try:

@@ -13,6 +13,8 @@ every value, the layer-analysis options and how many layers run at once::
     surface_energy_mJ_m2 = [0.0, 0.25, 0.5]   # or: bond_numbers = [0, 136, 272]
     seeds = [1]                               # or: repetitions = 3
     # reference_diameter_um = 39.1            # d_ref of Bo; default: the PSD's number-mean
+    [sweep.keys]                              # optional: other scenario keys swept too
+    "material.rolling_friction" = [0.0, 0.1]  # grid: gamma x each key's values x seeds
 
     [analysis]                                # AnalysisOptions fields (SPEC 4 defaults)
     strip_length_mm = 1.0
@@ -24,15 +26,19 @@ every value, the layer-analysis options and how many layers run at once::
     # ranks = 1                               # MPI ranks per layer (lammps); default cores // workers
 
 :func:`load_study` validates the file and :func:`plan_study` resolves it into
-one :class:`LayerSpec` per (gamma, seed), each with its complete scenario config.
+one :class:`LayerSpec` per grid point (gamma, the values of the swept keys, seed), each
+with its complete scenario config. A layer's name is ``g<gamma>_s<seed>``, with one
+``<tag><value>`` part per swept key between them (``g0_mur0.1_s1``; tags: :data:`SWEEP_TAGS`).
 """
 
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import os
+import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -76,14 +82,63 @@ class BaseScenario(_Strict):
         return self
 
 
+#: scenario keys the sweep itself sets for every layer (gamma, seed), and one the study sets per layer
+_SET_BY_THE_STUDY = {
+    "material.surface_energy_mJ_m2": "it is the sweep's gamma: give sweep.surface_energy_mJ_m2 or sweep.bond_numbers",
+    "seed": "the sweep sets it: give sweep.seeds or sweep.repetitions",
+    "numerics.threads": "the study sets the threads per layer: give execution.threads_per_layer",
+}
+
+#: short tags of swept scenario keys in layer names (``g0_mur0.1_s1``); other keys use their last part
+SWEEP_TAGS = {
+    "material.rolling_friction": "mur",
+    "material.friction": "mu",
+    "material.twisting_resistance": "twist",
+    "material.density_kg_m3": "rho",
+    "material.youngs_modulus_MPa": "E",
+    "material.poisson_ratio": "nu",
+    "material.normal_dissipation_s": "An",
+    "material.gravity_m_s2": "grav",
+    "material.vdw_max_distance_um": "dmax",
+    "geometry.gap_um": "gap",
+    "geometry.blade_thickness_mm": "blade",
+    "phases.blade_velocity_mm_s": "vb",
+    "powder.solid_volume_mm3": "vol",
+}
+
+
+def sweep_tag(key: str) -> str:
+    """The short name of a swept scenario key in layer names: SWEEP_TAGS, else its last part, sanitised."""
+    return SWEEP_TAGS.get(key) or re.sub(r"[^A-Za-z0-9]+", "-", key.rsplit(".", 1)[-1]).strip("-")
+
+
+def _value_text(value: Any) -> str:
+    """A swept value in a layer name: 0.1, 3, on/off, a list joined by '-'; safe as a directory name."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, (list, tuple)):
+        return "-".join(_value_text(v) for v in value)
+    return re.sub(r"[^A-Za-z0-9.+-]+", "-", str(value)).strip("-")
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True) or (
+        isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool)
+        and not isinstance(b, bool) and a == b)
+
+
 class Sweep(_Strict):
-    """The cohesion values and the seeds repeated at each value."""
+    """The cohesion values, other swept scenario keys, and the seeds repeated at each grid point."""
 
     surface_energy_mJ_m2: list[float] | None = Field(None, description="surface energies gamma (mJ/m^2)")
     bond_numbers: list[float] | None = Field(None, description="Bond numbers Bo (-), converted with d_ref")
     seeds: list[int] | None = Field(None, description="seeds run at every value")
     repetitions: int | None = Field(None, description="number of seeds per value: base seed, base seed + 1, ...")
     reference_diameter_um: float | None = Field(None, description="d_ref of Bo (um); default PSD number-mean")
+    keys: dict[str, list[Any]] = Field(default_factory=dict,
+                                       description="other dotted scenario keys -> the values swept at every gamma")
 
     @model_validator(mode="after")
     def _consistent(self) -> "Sweep":
@@ -111,7 +166,36 @@ class Sweep(_Strict):
             math.isfinite(self.reference_diameter_um) and self.reference_diameter_um > 0
         ):
             raise ValueError(f"sweep.reference_diameter_um must be > 0 (um), got {self.reference_diameter_um}")
+        self._check_keys()
         return self
+
+    def _check_keys(self) -> None:
+        """Swept keys: real scenario keys the sweep does not set already, each with distinct values."""
+        import difflib
+
+        from powderbed.config import scenario_keys
+
+        known = scenario_keys()
+        for key, values in self.keys.items():
+            if key in _SET_BY_THE_STUDY:
+                raise ValueError(f"sweep.keys must not sweep {key!r}: {_SET_BY_THE_STUDY[key]}")
+            if key not in known:
+                hint = difflib.get_close_matches(key, known, n=1)
+                raise ValueError(f"sweep.keys: {key!r} is not a scenario key"
+                                 + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                                 + "; keys are dotted as in a scenario TOML, e.g. \"material.rolling_friction\" "
+                                 "(powderbed config show lists them)")
+            if not values:
+                raise ValueError(f"sweep.keys: {key!r} lists no values: give at least one, e.g. [0.0, 0.1]")
+            twice = [b for i, b in enumerate(values) if any(_same_value(a, b) for a in values[:i])]
+            if twice:
+                raise ValueError(f"sweep.keys: {key!r} lists a value twice ({twice[0]!r}): {values}")
+        tags = [sweep_tag(key) for key in self.keys]
+        clash = sorted({tag for tag in tags if tags.count(tag) > 1})
+        if clash:
+            keys = [key for key in self.keys if sweep_tag(key) in clash]
+            raise ValueError(f"sweep.keys: {', '.join(keys)} share the layer-name tag {clash[0]!r}: "
+                             "sweep one of them, or set the other in base.overrides")
 
 
 #: simulation engines a study can run its layers on
@@ -150,7 +234,7 @@ class StudyConfig(_Strict):
 
 @dataclass(frozen=True)
 class LayerSpec:
-    """One layer of the study: one surface energy and one seed.
+    """One layer of the study: one surface energy, one value of each swept key, one seed.
 
     Attributes:
         name: directory name under STUDY_DIR/layers.
@@ -159,6 +243,7 @@ class LayerSpec:
         seed: the scenario seed.
         scenario: the complete, validated scenario config of this layer.
         engine: the simulation engine, "native" or "lammps".
+        swept: the value of each key of ``sweep.keys`` at this layer (dotted key -> value; empty without).
     """
 
     name: str
@@ -167,6 +252,7 @@ class LayerSpec:
     seed: int
     scenario: ScenarioConfig
     engine: str = "native"
+    swept: dict[str, Any] = field(default_factory=dict)
 
     @property
     def simulation_hash(self) -> str:
@@ -192,7 +278,8 @@ class StudyPlan:
         reference_diameter_m: d_ref of the Bond numbers (m).
         density_kg_m3: particle density used in Bo (kg/m^3).
         analysis_options: the layer-analysis options (an ``AnalysisOptions``).
-        layers: one spec per (gamma, seed), gamma ascending, then seed.
+        layers: one spec per grid point: gamma ascending, then the swept keys' values (in the order
+            of the file, the last key fastest), then seed.
     """
 
     study: StudyConfig
@@ -207,6 +294,11 @@ class StudyPlan:
     def analysis_hash(self) -> str:
         """SHA-256 of the analysis options: equal hashes mean the same analysis."""
         return _digest(options_dict(self.analysis_options))
+
+    @property
+    def swept_keys(self) -> dict[str, list]:
+        """The other scenario keys the study sweeps and their values (``sweep.keys``; empty without)."""
+        return {key: list(values) for key, values in self.study.sweep.keys.items()}
 
     @property
     def engine(self) -> str:
@@ -289,8 +381,14 @@ def _scenario_reference_diameter(scenario: ScenarioConfig) -> float:
     return scenario.powder.psd.bond_reference_diameter()
 
 
-def _layer_name(gamma_mJ_m2: float, seed: int) -> str:
-    return f"g{gamma_mJ_m2:.6g}_s{seed}"
+def _layer_name(gamma_mJ_m2: float, seed: int, swept: dict[str, Any] | None = None) -> str:
+    """``g<gamma>_s<seed>``, with ``_<tag><value>`` of each swept key before the seed (``g0_mur0.1_s1``)."""
+    keys = "".join(f"_{sweep_tag(key)}{_value_text(value)}" for key, value in (swept or {}).items())
+    return f"g{gamma_mJ_m2:.6g}{keys}_s{seed}"
+
+
+def _assignment(swept: dict[str, Any]) -> str:
+    return ", ".join(f"{key} = {value!r}" for key, value in swept.items())
 
 
 def plan_study(study: StudyConfig, source_text: str, source: str, base_dir: Path) -> StudyPlan:
@@ -322,6 +420,19 @@ def plan_study(study: StudyConfig, source_text: str, source: str, base_dir: Path
             base = base.with_updates(dict(study.base.overrides))
         except ValueError as exc:
             raise StudyConfigError(f"{source}: base.overrides: {exc}") from None
+    swept_keys = study.sweep.keys
+    both = [key for key in swept_keys if key in study.base.overrides]
+    if both:
+        raise StudyConfigError(f"{source}: {both[0]!r} is in base.overrides and in sweep.keys: the sweep sets it "
+                               "for every layer, remove it from base.overrides")
+    for key, values in swept_keys.items():
+        for value in values:
+            try:
+                base.with_updates({key: value}, source="sweep.keys")
+            except ValueError as exc:
+                reason = str(exc).removeprefix("invalid config (sweep.keys): ")
+                raise StudyConfigError(f"{source}: sweep.keys: {key} = {value!r} is not a valid value: "
+                                       f"{reason}") from None
     if base.output.snapshot_interval_s == 0:
         # the layer-formation figures need the layer's history: coarse snapshots, no .vtu files for them
         base = base.with_updates({"output.snapshot_interval_s": snapshot_interval_s(base),
@@ -351,18 +462,21 @@ def plan_study(study: StudyConfig, source_text: str, source: str, base_dir: Path
     else:
         seeds = [base.seed + k for k in range(sweep.repetitions or 1)]
 
+    combinations = [dict(zip(swept_keys, values)) for values in itertools.product(*swept_keys.values())]
     layers = []
     for gamma in sorted(gammas):
-        for seed in seeds:
-            try:
-                scenario = base.with_updates({"material.surface_energy_mJ_m2": gamma, "seed": seed})
-            except ValueError as exc:
-                raise StudyConfigError(f"{source}: sweep (gamma = {gamma} mJ/m^2, seed {seed}): {exc}") from None
-            layers.append(LayerSpec(
-                name=_layer_name(gamma, seed), gamma_mJ_m2=gamma,
-                bond_number=scenario.bond_number(reference_diameter_m=d_ref), seed=seed, scenario=scenario,
-                engine=study.execution.engine,
-            ))
+        for swept in combinations:
+            for seed in seeds:
+                point = f"gamma = {gamma} mJ/m^2, " + (f"{_assignment(swept)}, " if swept else "") + f"seed {seed}"
+                try:
+                    scenario = base.with_updates({**swept, "material.surface_energy_mJ_m2": gamma, "seed": seed})
+                except ValueError as exc:
+                    raise StudyConfigError(f"{source}: sweep ({point}): {exc}") from None
+                layers.append(LayerSpec(
+                    name=_layer_name(gamma, seed, swept), gamma_mJ_m2=gamma,
+                    bond_number=scenario.bond_number(reference_diameter_m=d_ref), seed=seed, scenario=scenario,
+                    engine=study.execution.engine, swept=swept,
+                ))
     names = [layer.name for layer in layers]
     if len(set(names)) != len(names):
         raise StudyConfigError(f"{source}: sweep: two values give the same layer name ({names}); "

@@ -35,7 +35,7 @@ from powderbed import __version__
 from powderbed.atomic import write_text
 from powderbed.errors import interrupt_exit_code
 from powderbed.scenarios.rundir import checkpoint_files
-from powderbed.study.config import LayerSpec, StudyPlan, options_dict
+from powderbed.study.config import LayerSpec, StudyPlan, options_dict, sweep_tag
 from powderbed.study.layout import ANALYSIS_DIR, LAYER_RECORD, STUDY_RECORD, read_record  # noqa: F401
 from powderbed.study.layout import layer_dir as _layer_dir
 from powderbed.study.layout import write_record, write_study_json
@@ -199,6 +199,8 @@ def _run_layer(task: LayerTask, send) -> dict:
         "reference_diameter_um": task.reference_diameter_m * 1e6, "seed": spec.seed,
         "simulation_hash": spec.simulation_hash, "powderbed_version": __version__, "engine": spec.engine,
     })
+    if spec.swept:
+        record["swept"] = spec.swept
     if task.action in ("simulate", "resume"):
         record.update(status="simulating", analysis_hash=None)
         write_record(directory, record)
@@ -260,9 +262,13 @@ def write_study_record(plan: StudyPlan, study_dir: Path, ranks: int | None = Non
         "ranks_per_layer": ranks,
         "study_toml": plan.source_text,
         "base_scenario_toml": plan.base_scenario.to_toml(),
-        "layers": [{"name": s.name, "gamma_mJ_m2": s.gamma_mJ_m2, "bond_number": s.bond_number, "seed": s.seed}
+        "layers": [{"name": s.name, "gamma_mJ_m2": s.gamma_mJ_m2, "bond_number": s.bond_number, "seed": s.seed,
+                    **({"swept": s.swept} if s.swept else {})}
                    for s in plan.layers],
     }
+    if plan.swept_keys:  # a study without sweep.keys keeps the study.json of before; a list keeps the file's order
+        data["swept_keys"] = [{"key": key, "tag": sweep_tag(key), "values": values}
+                              for key, values in plan.swept_keys.items()]
     write_study_json(study_dir, data)
 
 
