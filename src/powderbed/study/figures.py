@@ -5,6 +5,12 @@ and returns a matplotlib figure. Conventions: quantities against Bo show strip
 values as points coloured by the strip's centre x and the global (whole
 window) value as a black line; curves of several layers are coloured by Bo
 with a Bo colourbar; PDFs of Q_k and Lambda_k are log-linear.
+
+A study that sweeps other scenario keys too (``sweep.keys``) has one *series* per
+combination of their values: against Bo each series is its own line (its own colour,
+or its own line style where the colour names the quantity), its strips their own
+marker; the curves of one Bo differ in marker or line style; legends name the key and
+value. Without swept keys there is one series and the figures are as before.
 """
 
 from __future__ import annotations
@@ -26,12 +32,16 @@ from matplotlib.figure import Figure  # noqa: E402
 from powderbed.analysis.profile import WINDOW_FILL_WARNING  # noqa: E402
 from powderbed.scenarios.mass_balance import CATEGORIES  # noqa: E402
 from powderbed.study.evolution import read_mass_balance, read_profiles  # noqa: E402
-from powderbed.study.tables import LayerResult, StudyResults  # noqa: E402
+from powderbed.study.tables import LayerResult, StudyResults, swept_text  # noqa: E402
 
 FIGURE_DIR = "figures"
 PNG_DPI = 130
 BO_CMAP = "viridis"
 X_CMAP = "plasma"
+#: what tells the series of the swept keys apart (cycled): line colours, strip markers, line styles
+SERIES_COLOURS = ("k", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
+SERIES_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+SERIES_STYLES = ("-", "--", ":", "-.")
 
 # ---- names of the stored analysis quantities (powderbed.analysis.layer, docs/analysis.md) ----
 KEY_PHI, KEY_EXPOSED = "phi", "exposed_fraction"
@@ -80,14 +90,39 @@ def _bo_label(results: StudyResults) -> str:
     return f"Bond number Bo (d_ref = {results.reference_diameter_um:.3g} µm)"
 
 
-def _layer_label(layer: LayerResult) -> str:
-    return f"Bo = {layer.bond_number:.3g} (γ = {layer.gamma_mJ_m2:.3g} mJ/m²)"
+def _layer_label(layer: LayerResult, sep: str = ", ") -> str:
+    """Bo and gamma of a layer, and its values of the swept keys after ``sep``."""
+    label = f"Bo = {layer.bond_number:.3g} (γ = {layer.gamma_mJ_m2:.3g} mJ/m²)"
+    return label + (sep + swept_text(layer.swept) if layer.swept else "")
 
 
-def _pooled(results: StudyResults, bond: float, key: str) -> np.ndarray:
-    """One distribution of all seeds at one Bo, finite values only (per-particle ones: in the window)."""
+def _series_style(index: int, several: bool) -> dict:
+    """Colour, marker and line style of series ``index`` (the first one's when there is one series)."""
+    if not several:
+        return {"colour": None, "marker": "o", "ls": "-"}
+    return {"colour": SERIES_COLOURS[index % len(SERIES_COLOURS)], "marker": SERIES_MARKERS[index % len(SERIES_MARKERS)],
+            "ls": SERIES_STYLES[index % len(SERIES_STYLES)]}
+
+
+def _curves(results: StudyResults) -> list[tuple[float, tuple, str, int]]:
+    """(Bo, series, legend text, series index) of every distinct curve, Bo ascending, then series.
+
+    The legend text is "Bo = ..." and, with swept keys, their values.
+    """
+    series = results.series()
+    several = len(series) > 1
+    curves = []
+    for bond in results.bond_numbers():
+        for index, (values, text) in enumerate(series):
+            if results.layers_at(bond, values):
+                curves.append((bond, values, f"Bo = {bond:.3g}" + (f", {text}" if several else ""), index))
+    return curves
+
+
+def _pooled(results: StudyResults, bond: float, key: str, series: tuple | None = None) -> np.ndarray:
+    """One distribution of all seeds at one Bo (and series), finite values only (per-particle ones: in the window)."""
     arrays = []
-    for layer in results.layers_at(bond):
+    for layer in results.layers_at(bond, series):
         values = np.ravel(layer.distributions[key])
         if key == ARR_ZV:
             values = values[layer.distributions[ARR_IN_WINDOW]]
@@ -98,30 +133,50 @@ def _pooled(results: StudyResults, bond: float, key: str) -> np.ndarray:
 
 def _versus_bo(ax, results: StudyResults, key: str, scale: float = 1.0, strips: bool = True,
                colour: str = "k", label: str = "global (window)", marker: str = "o"):
-    """Strip points coloured by x and the global value per Bo (mean over seeds) as a line; returns the scatter."""
+    """Strip points coloured by x and the global value per Bo (mean over seeds) as a line; returns the scatter.
+
+    With swept keys, one line per series: a black ``colour`` (one quantity on the axes) becomes the
+    series' colour, another colour (several quantities) stays and the series' line style changes;
+    each series' strips have their own marker and sit slightly apart along Bo (with a single Bo,
+    the series' lines too: side by side at that Bo).
+    """
+    series = results.series()
+    several = len(series) > 1
+    span = np.ptp(results.bond_numbers()) or 1.0
+    single_bo = len(results.bond_numbers()) == 1
+    x_all = [0.5 * (s["x0_mm"] + s["x1_mm"]) for layer in results.layers for s in layer.strips]
+    x_lo, x_hi = (min(x_all), max(x_all)) if x_all else (0.0, 1.0)
     scatter = None
-    if strips:
-        bo, x_mid, value = [], [], []
-        span = np.ptp(results.bond_numbers()) or 1.0
-        x_all = [0.5 * (s["x0_mm"] + s["x1_mm"]) for layer in results.layers for s in layer.strips]
-        x_lo, x_hi = (min(x_all), max(x_all)) if x_all else (0.0, 1.0)
-        for layer in results.layers:
-            for strip in layer.strips:
-                centre = 0.5 * (strip["x0_mm"] + strip["x1_mm"])
-                # spread the strips of one layer slightly along Bo so that they stay visible
-                offset = ((centre - x_lo) / ((x_hi - x_lo) or 1.0) - 0.5) * 0.03 * span
-                bo.append(layer.bond_number + offset)
-                x_mid.append(centre)
-                value.append(float(strip.get(key, math.nan)) * scale)
-        scatter = ax.scatter(bo, value, c=x_mid, cmap=X_CMAP, vmin=x_lo, vmax=x_hi, s=22, zorder=3,
-                             edgecolors="none", label="strips")
-    bonds = results.bond_numbers()
-    per_seed = [(layer.bond_number, layer.metric(key) * scale) for layer in results.layers]
-    means = [np.nanmean([v for b, v in per_seed if b == bond]) for bond in bonds]
-    ax.plot(bonds, means, color=colour, lw=1.5, marker="_", ms=22, mew=2.5, label=label, zorder=4)
-    if len(results.layers) > len(bonds):
-        ax.plot(*zip(*per_seed), ls="none", marker=marker, mfc="none", color=colour, ms=5, zorder=4,
-                label=f"{label}, each seed")
+    for index, (values, text) in enumerate(series):
+        layers = [layer for layer in results.layers if layer.series == values]
+        style = _series_style(index, several)
+        suffix = f", {text}" if several else ""
+        line_colour = style["colour"] if several and colour == "k" else colour
+        line_style = style["ls"] if several and colour != "k" else "-"
+        dodge = (index - 0.5 * (len(series) - 1)) * 0.04 * span if several else 0.0
+        if strips:
+            bo, x_mid, value = [], [], []
+            for layer in layers:
+                for strip in layer.strips:
+                    centre = 0.5 * (strip["x0_mm"] + strip["x1_mm"])
+                    # spread the strips of one layer slightly along Bo so that they stay visible
+                    offset = ((centre - x_lo) / ((x_hi - x_lo) or 1.0) - 0.5) * 0.03 * span
+                    bo.append(layer.bond_number + offset + dodge)
+                    x_mid.append(centre)
+                    value.append(float(strip.get(key, math.nan)) * scale)
+            scatter = ax.scatter(bo, value, c=x_mid, cmap=X_CMAP, vmin=x_lo, vmax=x_hi, s=22, zorder=3,
+                                 marker=style["marker"], edgecolors="none", label="strips" + suffix)
+        bonds = sorted({layer.bond_number for layer in layers})
+        per_seed = [(layer.bond_number, layer.metric(key) * scale) for layer in layers]
+        means = [np.nanmean([v for b, v in per_seed if b == bond]) for bond in bonds]
+        if single_bo:
+            bonds = [bond + dodge for bond in bonds]
+            per_seed = [(b + dodge, v) for b, v in per_seed]
+        ax.plot(bonds, means, color=line_colour, ls=line_style, lw=1.5, marker="_", ms=22, mew=2.5,
+                label=label + suffix, zorder=4)
+        if len(layers) > len(bonds):
+            ax.plot(*zip(*per_seed), ls="none", marker=marker, mfc="none", color=line_colour, ms=5, zorder=4,
+                    label=f"{label}{suffix}, each seed")
     ax.set_xlabel(_bo_label(results))
     return scatter
 
@@ -131,12 +186,17 @@ def _x_colourbar(fig: Figure, axes, scatter) -> None:
         fig.colorbar(scatter, ax=axes).set_label("strip centre x (mm)")
 
 
-def _log_pdf(ax, values: np.ndarray, edges: np.ndarray, colour, label: str) -> None:
+def _log_pdf(ax, values: np.ndarray, edges: np.ndarray, colour, label: str, marker: str = ".") -> None:
     """PDF as in the layer analysis: counts / (all samples x bin width); the line breaks at empty bins."""
     counts, _ = np.histogram(values, bins=edges)
     density = np.where(counts > 0, counts / (max(values.size, 1) * np.diff(edges)), np.nan)
     centres = 0.5 * (edges[1:] + edges[:-1])
-    ax.plot(centres, density, color=colour, lw=1.4, marker=".", ms=5, label=label)
+    ax.plot(centres, density, color=colour, lw=1.4, marker=marker, ms=5 if marker == "." else 3.5, label=label)
+
+
+def _curve_marker(index: int, several: bool) -> str:
+    """Marker of a PDF curve: the series' marker with swept keys, a dot without."""
+    return SERIES_MARKERS[index % len(SERIES_MARKERS)] if several else "."
 
 
 def _edges(arrays: list[np.ndarray], bins: int) -> np.ndarray:
@@ -208,8 +268,9 @@ def qk_maps(results: StudyResults) -> Figure:
         ax.set_xlim(x_lo, x_hi)
         ax.set_ylim(y_lo, y_hi)
         ax.set_aspect("equal")
-        ax.set_title(f"{'lowest' if layer is chosen[0] else 'highest'} Bo: {_layer_label(layer)}",
-                     fontsize=9, loc="left")
+        extreme = "" if chosen[0].bond_number == chosen[-1].bond_number else (
+            "lowest Bo: " if layer is chosen[0] else "highest Bo: ")
+        ax.set_title(f"{extreme}{_layer_label(layer)}", fontsize=9, loc="left")
         ax.set_ylabel("y (mm)")
     axes[-1, 0].set_xlabel("x (mm)")
     bar = fig.colorbar(polys, ax=axes[:, 0].tolist(), shrink=0.9, extend="both")
@@ -219,14 +280,14 @@ def qk_maps(results: StudyResults) -> Figure:
 
 def qk_pdfs(results: StudyResults) -> Figure:
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-    bonds = results.bond_numbers()
-    pooled = {bond: _pooled(results, bond, ARR_Q) for bond in bonds}
+    curves = _curves(results)
+    several = len(results.series()) > 1
     edges = results.layers[0].distributions[ARR_Q_EDGES]
     fine = np.linspace(edges[0], edges[-1], 400)
-    for bond in bonds:
+    for bond, series, label, index in curves:
         colour = _bo_colour(results, bond)
-        _log_pdf(ax, pooled[bond], edges, colour, f"Bo = {bond:.3g}")
-        layers = results.layers_at(bond)
+        _log_pdf(ax, _pooled(results, bond, ARR_Q, series), edges, colour, label, _curve_marker(index, several))
+        layers = results.layers_at(bond, series)
         amplitude, mu, sigma = (np.nanmean([layer.metric(key) for layer in layers]) for key in KEY_Q_GAUSS)
         if np.isfinite(amplitude) and np.isfinite(mu) and np.isfinite(sigma) and sigma > 0:
             gauss = amplitude * np.exp(-0.5 * ((fine - mu) / sigma) ** 2)
@@ -296,12 +357,14 @@ def roughness_vs_bo(results: StudyResults) -> Figure:
 
 def zv_distributions(results: StudyResults) -> Figure:
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-    bonds = results.bond_numbers()
-    pooled = {bond: _pooled(results, bond, ARR_ZV) * 1e6 for bond in bonds}
-    edges = _edges(list(pooled.values()), 50)
-    for bond in bonds:
-        density, _ = np.histogram(pooled[bond], bins=edges, density=True)
-        ax.stairs(density, edges, color=_bo_colour(results, bond), lw=1.4, label=f"Bo = {bond:.3g}")
+    curves = _curves(results)
+    several = len(results.series()) > 1
+    pooled = [_pooled(results, bond, ARR_ZV, series) * 1e6 for bond, series, _, _ in curves]
+    edges = _edges(pooled, 50)
+    for (bond, _, label, index), values in zip(curves, pooled):
+        density, _ = np.histogram(values, bins=edges, density=True)
+        ax.stairs(density, edges, color=_bo_colour(results, bond), lw=1.4, label=label,
+                  ls=_series_style(index, several)["ls"])
     ax.set_xlabel("Voronoi cell-averaged height z_v (µm)")
     ax.set_ylabel("probability density (1/µm)")
     ax.legend(fontsize=8)
@@ -311,14 +374,14 @@ def zv_distributions(results: StudyResults) -> Figure:
 
 def lambda_pdfs(results: StudyResults) -> Figure:
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
-    bonds = results.bond_numbers()
-    pooled = {bond: _pooled(results, bond, ARR_LAMBDA) for bond in bonds}
+    curves = _curves(results)
+    several = len(results.series()) > 1
     edges = results.layers[0].distributions[ARR_LAMBDA_EDGES]
     fine = np.linspace(0.0, edges[-1], 200)
-    for bond in bonds:
+    for bond, series, label, index in curves:
         colour = _bo_colour(results, bond)
-        _log_pdf(ax, pooled[bond], edges, colour, f"Bo = {bond:.3g}")
-        rate = np.nanmean([layer.metric(KEY_LAMBDA_MLE) for layer in results.layers_at(bond)])
+        _log_pdf(ax, _pooled(results, bond, ARR_LAMBDA, series), edges, colour, label, _curve_marker(index, several))
+        rate = np.nanmean([layer.metric(KEY_LAMBDA_MLE) for layer in results.layers_at(bond, series)])
         if np.isfinite(rate) and rate > 0:
             ax.plot(fine, rate * np.exp(-rate * fine), color=colour, ls="--", lw=1)
     ax.set_yscale("log")
@@ -389,7 +452,7 @@ def layer_profiles(results: StudyResults) -> Figure:
                              constrained_layout=True)
     for row, layer in zip(axes, layers):
         data = read_profiles(layer.directory)
-        row[0].set_ylabel(f"{_layer_label(layer)}\nφ, h_ref = mean (-)", fontsize=8)
+        row[0].set_ylabel(f"{_layer_label(layer, sep=chr(10))}\nφ, h_ref = mean (-)", fontsize=8)
         row[1].set_ylabel("mean surface height (µm)")
         row[2].set_ylabel("z_95 surface height (µm)")
         if data is None:

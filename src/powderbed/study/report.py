@@ -17,7 +17,7 @@ from pathlib import Path
 
 from powderbed import __version__, atomic
 from powderbed.study.figures import FigureFile
-from powderbed.study.tables import StudyResults, layer_rows, strip_rows
+from powderbed.study.tables import StudyResults, layer_rows, strip_rows, swept_text, value_label
 
 REPORT_NAME = "report.html"
 
@@ -78,8 +78,25 @@ KEY_COLUMNS = ("layer", "gamma_mJ_m2", "bond_number", "seed", "n_particles_layer
                "wall_s")
 
 
-def _key_columns(rows: list[dict]) -> list[dict]:
-    return [{key: row[key] for key in KEY_COLUMNS if key in row} for row in rows]
+def _key_columns(rows: list[dict], swept_keys: list[str]) -> list[dict]:
+    """KEY_COLUMNS of each row, with the swept keys' columns after the seed."""
+    at = KEY_COLUMNS.index("seed") + 1
+    columns = (*KEY_COLUMNS[:at], *swept_keys, *KEY_COLUMNS[at:])
+    return [{key: row[key] for key in columns if key in row} for row in rows]
+
+
+def _swept_summary(results: StudyResults) -> str:
+    """A summary item naming the swept scenario keys, their values and tags (nothing without)."""
+    if not results.swept_keys:
+        return ""
+    tags = results.sweep_tags()
+    items = "; ".join(
+        f"<code>{html.escape(key)}</code> = {html.escape(', '.join(value_label(v) for v in values))}"
+        + (f" (tag <code>{html.escape(tags[key])}</code> in layer names)" if tags.get(key) else "")
+        for key, values in results.swept_keys.items())
+    n_series = len(results.series())
+    return (f"<li>Swept scenario keys (sweep.keys; every γ × every combination × every seed, {n_series} "
+            f"series): {items}. Figures against Bo draw one line per series.</li>")
 
 
 def _window_warnings(results: StudyResults) -> str:
@@ -96,7 +113,8 @@ def _window_warnings(results: StudyResults) -> str:
             continue
         bare = [f"{s['x0_mm']:g}-{s['x1_mm']:g}" for s in layer.strips
                 if isinstance(s.get("window_fill"), (int, float)) and s["window_fill"] < WINDOW_FILL_WARNING]
-        items.append(f"<li>{html.escape(layer.name)} (γ = {layer.gamma_mJ_m2:.4g} mJ/m², seed {layer.seed}): the layer "
+        swept = f", {html.escape(swept_text(layer.swept))}" if layer.swept else ""
+        items.append(f"<li>{html.escape(layer.name)} (γ = {layer.gamma_mJ_m2:.4g} mJ/m²{swept}, seed {layer.seed}): the layer "
                      f"fills {fill:.0%} of the window" + (f"; strips partly bare: x = {', '.join(bare)} mm" if bare else "")
                      + "</li>")
     note = (f"<p>Not computed (analysed before window_fill existed; <code>--force</code> re-analyses): "
@@ -138,10 +156,12 @@ def write_report(results: StudyResults, figures: list[FigureFile], study_dir: st
         f"<ul><li>{len(results.layers)} layers: gamma = {', '.join(f'{g:.4g}' for g in gammas)} mJ/m²; "
         f"Bo = {', '.join(f'{b:.4g}' for b in bonds)} with d_ref = {results.reference_diameter_um:.4g} µm "
         f"(Bo = 36 γ / (ρ_p d_ref² g), ρ_p = {record['density_kg_m3']:.6g} kg/m³); seeds {', '.join(map(str, seeds))}.</li>"
+        f"{_swept_summary(results)}"
         f"<li>Total layer wall time (simulation + analysis, summed over layers): {wall:.1f} s.</li>"
         f"<li>Results made with powderbed {html.escape(str(record.get('powderbed_version')))}; "
         f"report written by powderbed {html.escape(__version__)} on {time.strftime('%Y-%m-%d %H:%M:%S %Z')}.</li></ul>")
     rows = layer_rows(results)
+    swept_note = ", swept keys" if results.swept_keys else ""
     figure_index = "".join(f'<li><a href="#fig-{f.name}">{html.escape(f.title)}</a></li>' for f in figures)
     options = "\n".join(f"{key} = {value!r}" for key, value in sorted(record["analysis_options"].items()))
     page = f"""<!DOCTYPE html>
@@ -161,7 +181,7 @@ def write_report(results: StudyResults, figures: list[FigureFile], study_dir: st
 <h2>Layers</h2>
 <p>One row per layer: the main global metrics over the analysis window (SPEC.md 4). Every metric is in
 the full table below and in <a href="layers.csv">layers.csv</a>.</p>
-{_html_table(_key_columns(rows), "layers-summary")}
+{_html_table(_key_columns(rows, list(results.swept_keys)), "layers-summary")}
 <p>φ is given with the packing box up to each region's mean free-surface height (phi_mean, the SPEC 4.1
 default) and up to the tool gap (phi_gap) side by side; window_fill is the share of the analysis window
 that holds a layer; the powder_* columns are the final mass balance (particles in the layer behind the
@@ -185,7 +205,7 @@ blade, removed behind x = 0, removed past x = L; every category in layers.csv).<
 <p>{_engine_text(record)}</p>
 <h3>Analysis options</h3>
 <pre>{html.escape(options, quote=False)}</pre>
-<details><summary>Base scenario (every layer: this, with its own surface energy and seed)</summary>
+<details><summary>Base scenario (every layer: this, with its own surface energy{swept_note} and seed)</summary>
 <pre>{html.escape(record['base_scenario_toml'], quote=False)}</pre>
 </details>
 <script>{_CHECK_SCRIPT}</script>

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 from dataclasses import dataclass, field
@@ -42,6 +43,7 @@ class LayerResult:
         global_metrics: SPEC 4 metrics of the whole analysis window.
         strips: one dict per strip, with x0_mm and x1_mm.
         directory: the layer's analysis directory.
+        swept: the layer's value of each swept scenario key (``sweep.keys``; empty without).
     """
 
     name: str
@@ -52,6 +54,13 @@ class LayerResult:
     global_metrics: dict[str, float]
     strips: list[dict[str, float]]
     directory: Path
+    swept: dict = field(default_factory=dict)
+
+    @property
+    def series(self) -> tuple:
+        """The layer's values of the swept keys, in the study's key order: layers of one series differ
+        only in gamma and seed."""
+        return tuple(json.dumps(value) for value in self.swept.values())
 
     @cached_property
     def distributions(self) -> dict[str, np.ndarray]:
@@ -108,19 +117,63 @@ class StudyResults:
     def reference_diameter_um(self) -> float:
         return float(self.study["reference_diameter_um"])
 
+    @property
+    def swept_keys(self) -> dict[str, list]:
+        """The other scenario keys the study swept and their values, in the study file's order (empty without)."""
+        return _swept_keys(self.study)
+
+    def sweep_tags(self) -> dict[str, str]:
+        """The layer-name tag of each swept key (``mur`` for material.rolling_friction)."""
+        return {entry["key"]: entry.get("tag", "") for entry in self.study.get("swept_keys") or []}
+
     def bond_numbers(self) -> np.ndarray:
         """Distinct Bo of the study, ascending."""
         return np.array(sorted({layer.bond_number for layer in self.layers}))
 
-    def first_seed_per_bond(self) -> list[LayerResult]:
-        """One layer per Bo (its lowest seed), Bo ascending: for figures that show one layer per value."""
-        chosen: dict[float, LayerResult] = {}
+    def series(self) -> list[tuple[tuple, str]]:
+        """The series of the swept keys' values, in the study's order, each with its legend text
+        ("material.rolling_friction = 0.1"); one series with an empty text when no key was swept."""
+        found: dict[tuple, str] = {}
         for layer in self.layers:
-            chosen.setdefault(layer.bond_number, layer)
-        return [chosen[bo] for bo in sorted(chosen)]
+            found.setdefault(layer.series, swept_text(layer.swept))
+        order = _series_order(self.swept_keys)
+        return sorted(found.items(), key=lambda item: order.get(item[0], len(order)))
 
-    def layers_at(self, bond: float) -> list[LayerResult]:
-        return [layer for layer in self.layers if layer.bond_number == bond]
+    def first_seed_per_bond(self) -> list[LayerResult]:
+        """One layer per Bo and series (its lowest seed), Bo ascending, then series: for figures that show
+        one layer per value."""
+        rank = {series: i for i, (series, _) in enumerate(self.series())}
+        chosen: dict[tuple, LayerResult] = {}
+        for layer in self.layers:
+            chosen.setdefault((layer.bond_number, rank[layer.series]), layer)
+        return [chosen[point] for point in sorted(chosen)]
+
+    def layers_at(self, bond: float, series: tuple | None = None) -> list[LayerResult]:
+        """The layers (every seed) at one Bo, of one series of the swept keys (None: of every series)."""
+        return [layer for layer in self.layers
+                if layer.bond_number == bond and (series is None or layer.series == series)]
+
+
+def _swept_keys(study: dict) -> dict[str, list]:
+    """study.json's swept keys (a list, to keep the study file's order) as key -> values."""
+    return {entry["key"]: list(entry["values"]) for entry in study.get("swept_keys") or []}
+
+
+def _series_order(swept_keys: dict[str, list]) -> dict[tuple, int]:
+    """Index of each series (LayerResult.series) in the grid order of the study's swept keys."""
+    return {tuple(json.dumps(v) for v in values): i for i, values in enumerate(itertools.product(*swept_keys.values()))}
+
+
+def swept_text(swept: dict) -> str:
+    """The values of swept keys as a legend names them: "material.rolling_friction = 0.1, ..."."""
+    return ", ".join(f"{key} = {value_label(value)}" for key, value in swept.items())
+
+
+def value_label(value) -> str:
+    """A swept value in a legend or a table: 0.1, true, [0.1, 0.4]."""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return json.dumps(value) if not isinstance(value, str) else value
 
 
 def load_results(study_dir: str | Path) -> StudyResults:
@@ -131,6 +184,7 @@ def load_results(study_dir: str | Path) -> StudyResults:
         raise ResultsError(f"{study_dir} is not a study directory (no {STUDY_RECORD}): "
                            "run `powderbed study STUDY.toml -o DIR` first")
     study = json.loads(record_path.read_text())
+    swept_keys = _swept_keys(study)
     layers, missing = [], []
     for entry in study["layers"]:
         directory = study_dir / LAYERS_DIR / entry["name"]
@@ -144,11 +198,14 @@ def load_results(study_dir: str | Path) -> StudyResults:
             name=entry["name"], gamma_mJ_m2=float(entry["gamma_mJ_m2"]), bond_number=float(entry["bond_number"]),
             seed=int(entry["seed"]), record=record, global_metrics=_scalars(metrics["global"]),
             strips=[_scalars(strip) for strip in metrics["strips"]], directory=analysis,
+            swept={key: (entry.get("swept") or {}).get(key) for key in swept_keys},
         ))
     if missing:
         raise ResultsError(f"{study_dir}: layer(s) {', '.join(missing)} have no finished analysis; "
                            "run `powderbed study` on the same study file and directory to complete them")
-    layers.sort(key=lambda layer: (layer.bond_number, layer.seed))
+    # Bo, then the swept keys' values in the order the study lists them, then seed
+    order = _series_order(swept_keys)
+    layers.sort(key=lambda layer: (layer.bond_number, order.get(layer.series, len(order)), layer.seed))
     return StudyResults(study_dir=study_dir, study=study, layers=layers)
 
 
@@ -158,8 +215,15 @@ def _scalars(metrics: dict) -> dict[str, float]:
             if value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))}
 
 
+def _swept_columns(results: StudyResults, layer: LayerResult) -> dict:
+    """One column per swept scenario key (its dotted name), the layer's value (lists as their JSON text)."""
+    return {key: (value if isinstance(value, (int, float, str)) else json.dumps(value))
+            for key, value in ((key, layer.swept.get(key)) for key in results.swept_keys)}
+
+
 def layer_rows(results: StudyResults) -> list[dict]:
-    """One row per layer: gamma, Bo, d_ref, seed, engine, particle counts, every global metric, wall times.
+    """One row per layer: gamma, Bo, d_ref, seed, the swept keys, engine, particle counts, every global
+    metric, wall times.
 
     n_particles_layer counts the whole final configuration, removed_count the particles that
     left the domain; the metric n_particles counts the centres inside the analysis window.
@@ -175,6 +239,7 @@ def layer_rows(results: StudyResults) -> list[dict]:
     for layer in results.layers:
         row = {"layer": layer.name, "gamma_mJ_m2": layer.gamma_mJ_m2, "bond_number": layer.bond_number,
                "d_ref_um": results.reference_diameter_um, "seed": layer.seed,
+               **_swept_columns(results, layer),
                "engine": layer.record.get("engine", "native"),
                "n_particles_layer": int(layer.record.get("n_particles", -1)),
                "removed_count": int(layer.record.get("removed_count", -1))}
@@ -193,7 +258,7 @@ def layer_rows(results: StudyResults) -> list[dict]:
 
 
 def strip_rows(results: StudyResults) -> list[dict]:
-    """One row per strip of every layer, prefixed with the layer's gamma, Bo and seed."""
+    """One row per strip of every layer, prefixed with the layer's gamma, Bo, seed and swept keys."""
     keys: list[str] = []
     for layer in results.layers:
         for strip in layer.strips:
@@ -202,7 +267,7 @@ def strip_rows(results: StudyResults) -> list[dict]:
     for layer in results.layers:
         for strip in layer.strips:
             row = {"layer": layer.name, "gamma_mJ_m2": layer.gamma_mJ_m2, "bond_number": layer.bond_number,
-                   "seed": layer.seed}
+                   "seed": layer.seed, **_swept_columns(results, layer)}
             row.update({key: strip.get(key, math.nan) for key in keys})
             rows.append(row)
     return rows
