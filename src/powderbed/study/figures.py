@@ -100,7 +100,8 @@ def _series_style(index: int, several: bool) -> dict:
     """Colour, marker and line style of series ``index`` (the first one's when there is one series)."""
     if not several:
         return {"colour": None, "marker": "o", "ls": "-"}
-    return {"colour": SERIES_COLOURS[index % len(SERIES_COLOURS)], "marker": SERIES_MARKERS[index % len(SERIES_MARKERS)],
+    return {"colour": SERIES_COLOURS[index % len(SERIES_COLOURS)],
+            "marker": SERIES_MARKERS[index % len(SERIES_MARKERS)],
             "ls": SERIES_STYLES[index % len(SERIES_STYLES)]}
 
 

@@ -114,7 +114,8 @@ def _window_warnings(results: StudyResults) -> str:
         bare = [f"{s['x0_mm']:g}-{s['x1_mm']:g}" for s in layer.strips
                 if isinstance(s.get("window_fill"), (int, float)) and s["window_fill"] < WINDOW_FILL_WARNING]
         swept = f", {html.escape(swept_text(layer.swept))}" if layer.swept else ""
-        items.append(f"<li>{html.escape(layer.name)} (γ = {layer.gamma_mJ_m2:.4g} mJ/m²{swept}, seed {layer.seed}): the layer "
+        items.append(f"<li>{html.escape(layer.name)} (γ = {layer.gamma_mJ_m2:.4g} mJ/m²{swept}, seed {layer.seed}): "
+                     "the layer "
                      f"fills {fill:.0%} of the window" + (f"; strips partly bare: x = {', '.join(bare)} mm" if bare else "")
                      + "</li>")
     note = (f"<p>Not computed (analysed before window_fill existed; <code>--force</code> re-analyses): "
