@@ -67,7 +67,7 @@ def quick_case(seed: int, factor: int, gamma_mJ: float, out: Path) -> dict:
     from powderbed.config import preset
     from powderbed.io import read_frame
     from powderbed.scenarios.spreading import run_spreading
-    from powderbed.study.config import scenario_analysis_defaults
+    from powderbed.analysis.defaults import scenario_defaults
 
     cfg = preset("quick")
     dt0 = cfg.default_time_step()
@@ -77,7 +77,7 @@ def quick_case(seed: int, factor: int, gamma_mJ: float, out: Path) -> dict:
     start = time.perf_counter()
     summary = run_spreading(cfg, run_dir, resume=run_dir.exists(), force=False)
     wall = time.perf_counter() - start
-    res = analyze_layer(read_frame(run_dir / "final.h5"), AnalysisOptions(**scenario_analysis_defaults(cfg)))
+    res = analyze_layer(read_frame(run_dir / "final.h5"), AnalysisOptions(**scenario_defaults(cfg)))
     g = res.global_metrics
     row = {"case": "quick", "seed": seed, "gamma_mJ_m2": gamma_mJ, "dt_factor": factor, "dt_s": dt0 / factor,
            "removed": summary.get("removed_count"), "wall_s": wall}
