@@ -19,10 +19,15 @@ def _duration(seconds: float) -> str:
     return f"{hours:d}:{rest // 60:02d}:{rest % 60:02d}" if hours else f"{rest // 60:02d}:{rest % 60:02d}"
 
 
+#: what ``blade_x_m`` of a progress dict is, unless the dict names it (``wall_label``)
+WALL_LABEL = "blade front x"
+
+
 def describe(status: dict) -> str:
     """One line with the figures of a progress dict (see run_spreading)."""
+    label = status.get("wall_label", WALL_LABEL).replace(" front", "")
     return (f"t = {status['time_s']:.4f} / {status['end_time_s']:.4f} s  {status['phase']:<10}  "
-            f"blade x = {status['blade_x_m'] * 1e3:6.3f} mm  {status['n_particles']} particles "
+            f"{label} = {status['blade_x_m'] * 1e3:6.3f} mm  {status['n_particles']} particles "
             f"({status['removed']} removed)  E_kin = {status['kinetic_energy_J']:.3e} J  "
             f"{_rate(status['steps_per_s'])} steps/s  ETA {_duration(status['eta_s'])}")
 
@@ -73,7 +78,7 @@ class RunProgress:
         table.add_row(self.title, ProgressBar(total=1.0, completed=min(1.0, fraction), width=40))
         table.add_row("simulated time", f"{status['time_s']:.4f} / {status['end_time_s']:.4f} s")
         table.add_row("phase", status["phase"])
-        table.add_row("blade front x", f"{status['blade_x_m'] * 1e3:.3f} mm")
+        table.add_row(status.get("wall_label", WALL_LABEL), f"{status['blade_x_m'] * 1e3:.3f} mm")
         table.add_row("particles", f"{status['n_particles']} in the domain, {status['removed']} removed")
         table.add_row("kinetic energy", f"{status['kinetic_energy_J']:.3e} J")
         table.add_row("speed", f"{_rate(status['steps_per_s'])} steps/s")
