@@ -451,7 +451,8 @@ def run_repose(cfg: ReposeConfig | None, run_dir: str | os.PathLike, resume: boo
         steps_per_s = rate.update(sim.step_count)
         remaining = schedule.end - sim.step_count
         return {"phase": schedule.phase(sim.step_count), "step": sim.step_count, "end_step": schedule.end,
-                "time_s": sim.step_count * sim.dt, "end_time_s": schedule.end * sim.dt, "blade_x_m": gate_offset(), "wall_label": "gate offset",
+                "time_s": sim.step_count * sim.dt, "end_time_s": schedule.end * sim.dt,
+                "blade_x_m": gate_offset(), "wall_label": "gate offset",
                 "n_particles": sim.n_particles, "removed": sim.removed_count,
                 "kinetic_energy_J": sim.kinetic_energy(), "steps_per_s": steps_per_s,
                 "eta_s": remaining / steps_per_s if steps_per_s > 0 else math.nan}
