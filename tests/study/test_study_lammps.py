@@ -32,9 +32,14 @@ surface_energy_mJ_m2 = [0.0, 0.25, 0.5]
 """
 
 GAMMAS = (0.0, 0.5)
+# the miniature layers with the blade at 100 mm/s and 3 ms of relaxation (40 % fewer steps:
+# the cohesive LAMMPS layer is the slowest fixture of the suite)
 MINI_LAMMPS_STUDY = miniature_study("miniature LAMMPS study", GAMMAS,
                                     extra_overrides='"output.log_interval_s" = 0.001\n',
-                                    extra_sections='\n[execution]\nengine = "lammps"\nranks = 1\n')
+                                    extra_sections='\n[execution]\nengine = "lammps"\nranks = 1\n').replace(
+    '"phases.blade_velocity_mm_s" = 50.0', '"phases.blade_velocity_mm_s" = 100.0').replace(
+    '"phases.end_time_s" = 0.03', '"phases.end_time_s" = 0.018')
+assert "= 100.0" in MINI_LAMMPS_STUDY and "= 0.018" in MINI_LAMMPS_STUDY
 
 
 def _plan(text: str):
