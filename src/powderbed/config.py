@@ -280,6 +280,25 @@ class PreparationConfig(_Section):
         False, description="deposit with gamma = 0, switch cohesion on when the blade starts")
 
 
+def apply_dotted_updates(data: dict, updates: dict[str, Any]) -> dict:
+    """Set dotted keys (``"material.friction"``) in the nested config dict ``data`` in place and
+    return it; a value of None removes the key. A part that is a value, not a section, is a
+    ConfigError naming the key."""
+    for dotted, value in updates.items():
+        node = data
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"config key '{dotted}': '{part}' is a value, not a section")
+            node = child
+        if value is None:
+            node.pop(parts[-1], None)
+        else:
+            node[parts[-1]] = value
+    return data
+
+
 class ScenarioConfig(_Section):
     """A complete blade-spreading run; defaults are the SPEC.md 3 reference setup."""
 
@@ -387,18 +406,7 @@ class ScenarioConfig(_Section):
         A value of None removes the key (back to its default, or unset for optional keys).
         """
         data = self.to_dict()
-        for dotted, value in updates.items():
-            node = data
-            parts = dotted.split(".")
-            for part in parts[:-1]:
-                child = node.setdefault(part, {})
-                if not isinstance(child, dict):
-                    raise ConfigError(f"config key '{dotted}': '{part}' is a value, not a section")
-                node = child
-            if value is None:
-                node.pop(parts[-1], None)
-            else:
-                node[parts[-1]] = value
+        apply_dotted_updates(data, updates)
         return config_from_dict(data, source=source)
 
     def to_dict(self) -> dict:

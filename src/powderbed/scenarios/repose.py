@@ -42,7 +42,7 @@ from pydantic import Field, ValidationError, model_validator
 from powderbed import __version__
 from powderbed.atomic import disk_errors, write_bytes
 from powderbed.config import (ConfigError, Interval, MaterialConfig, NumericsConfig, PSDConfig, _emit_section,
-                              _KeyError, _Section)
+                              _KeyError, _Section, apply_dotted_updates)
 from powderbed.errors import format_validation_error
 from powderbed.psd import sample_solid_volume, summarize
 from powderbed.scenarios.checkpoint import read_checkpoint, write_checkpoint
@@ -223,18 +223,7 @@ class ReposeConfig(_Section):
     def with_updates(self, updates: dict[str, Any], source: str = "updates") -> "ReposeConfig":
         """Validated copy with dotted keys replaced, e.g. ``{"material.rolling_friction": 0.2}``."""
         data = self.to_dict()
-        for dotted, value in updates.items():
-            node = data
-            parts = dotted.split(".")
-            for part in parts[:-1]:
-                child = node.setdefault(part, {})
-                if not isinstance(child, dict):
-                    raise ConfigError(f"config key '{dotted}': '{part}' is a value, not a section")
-                node = child
-            if value is None:
-                node.pop(parts[-1], None)
-            else:
-                node[parts[-1]] = value
+        apply_dotted_updates(data, updates)
         return repose_config_from_dict(data, source=source)
 
     def to_dict(self) -> dict:
