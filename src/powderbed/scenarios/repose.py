@@ -26,7 +26,6 @@ bit-identical to an uninterrupted one.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -40,14 +39,14 @@ import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from powderbed import __version__
-from powderbed.atomic import disk_errors, write_bytes
+from powderbed.atomic import write_bytes
 from powderbed.config import (ConfigError, Interval, MaterialConfig, NumericsConfig, PSDConfig, _emit_section,
                               _KeyError, _Section, apply_dotted_updates)
 from powderbed.errors import format_validation_error
 from powderbed.psd import sample_solid_volume, summarize
 from powderbed.scenarios.checkpoint import read_checkpoint, write_checkpoint
 from powderbed.scenarios.generation import place_without_overlap
-from powderbed.scenarios.rundir import CONFIG, FINAL, FINAL_VTK, LOG, RunDir
+from powderbed.scenarios.rundir import CONFIG, FINAL, FINAL_VTK, LOG, RunDir, RunLog
 from powderbed.scenarios.spreading import RunInterrupted, _InterruptFlag, _Rate, time_step
 
 PROFILE_CSV = "profile.csv"
@@ -358,25 +357,6 @@ def _speeds(sim) -> tuple[float, np.ndarray]:
     return float(0.5 * np.dot(sim.masses, speed2)), np.sqrt(speed2)
 
 
-class _Log:
-    """log.csv: one row per log interval; rows past a checkpoint are dropped on resume."""
-
-    def __init__(self, path: Path, resume_step: int):
-        self.path = path
-        rows = []
-        if resume_step >= 0 and path.exists():
-            with path.open(newline="") as f:
-                rows = [r for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
-        with disk_errors(path), path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=LOG_COLUMNS)
-            writer.writeheader()
-            writer.writerows(rows)
-
-    def append(self, row: dict) -> None:
-        with disk_errors(self.path), self.path.open("a", newline="") as f:
-            csv.DictWriter(f, fieldnames=LOG_COLUMNS).writerow(row)
-
-
 def run_repose(cfg: ReposeConfig | None, run_dir: str | os.PathLike, resume: bool = False, force: bool = False,
                progress: Callable[[dict], None] | None = None) -> dict:
     """Run the angle-of-repose scenario into ``run_dir``; return the summary (also ``summary.json``).
@@ -419,7 +399,7 @@ def run_repose(cfg: ReposeConfig | None, run_dir: str | os.PathLike, resume: boo
 
     schedule = Schedule.from_config(cfg, sim.dt)
     run.record(LOG)
-    log = _Log(run.path / LOG, resume_step)
+    log = RunLog(run.path / LOG, resume_step, LOG_COLUMNS)
     v_gate = cfg.phases.gate_velocity_mm_s * 1e-3
     rest_speed = cfg.phases.rest_speed_mm_s * 1e-3
     x_start = slot_bounds(cfg)[1] + cfg.geometry.gate_thickness_mm * 1e-3

@@ -20,6 +20,7 @@ A directory written by powderbed before the manifest existed counts as a run whe
 
 from __future__ import annotations
 
+import csv
 import fnmatch
 import json
 import math
@@ -28,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from powderbed.atomic import remove_stale_temporaries, write_json, write_text
+from powderbed.atomic import disk_errors, remove_stale_temporaries, write_json, write_text
 
 if TYPE_CHECKING:
     from powderbed.config import ScenarioConfig
@@ -333,3 +334,24 @@ def run_summary(cfg: ScenarioConfig, metadata: dict, *, n_particles: int, remove
         "files": {"config": CONFIG, "final": FINAL, "log": LOG,
                   **({"final_vtk": FINAL_VTK} if cfg.output.vtk else {}), **(files or {})},
     }
+
+
+class RunLog:
+    """A run's log.csv with the given ``columns``: one row per log interval. On resume from
+    the checkpoint of step ``resume_step`` (-1: a new run) the rows past it are dropped, so
+    the resumed run's rows follow on exactly."""
+
+    def __init__(self, path: Path, resume_step: int, columns: tuple[str, ...] | list[str]):
+        self.path, self.columns = path, list(columns)
+        rows = []
+        if resume_step >= 0 and path.exists():
+            with path.open(newline="") as f:
+                rows = [r for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
+        with disk_errors(path), path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.columns)
+            writer.writeheader()
+            writer.writerows(rows)
+
+    def append(self, row: dict) -> None:
+        with disk_errors(self.path), self.path.open("a", newline="") as f:
+            csv.DictWriter(f, fieldnames=self.columns).writerow(row)

@@ -30,14 +30,13 @@ from typing import Callable
 import numpy as np
 
 from powderbed import __version__
-from powderbed.atomic import disk_errors
 from powderbed.config import ScenarioConfig
 from powderbed.psd import sample_solid_volume, summarize
 from powderbed.scenarios.checkpoint import read_checkpoint, write_checkpoint
 from powderbed.scenarios.generation import place_without_overlap
 from powderbed.scenarios.mass_balance import LOG_COLUMNS as BALANCE_COLUMNS, mass_balance
 from powderbed.scenarios.rundir import (FINAL, FINAL_VTK, LOG, SNAPSHOTS, RunDir, RunDirError,  # noqa: F401
-                                        run_summary)
+                                        RunLog, run_summary)
 
 PHASES = ("deposition", "spreading", "relaxation")
 LOG_COLUMNS = ("step", "time_s", "phase", "blade_x_mm", "n_particles", "removed", "kinetic_energy_J",
@@ -202,25 +201,6 @@ def run_metadata(cfg: ScenarioConfig, radii: np.ndarray | None = None) -> dict:
     return meta
 
 
-class _Log:
-    """log.csv: one row per log interval; rows past a checkpoint are dropped on resume."""
-
-    def __init__(self, path: Path, resume_step: int | None):
-        self.path = path
-        rows = []
-        if resume_step is not None and path.exists():
-            with path.open(newline="") as f:
-                rows = [r for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
-        with disk_errors(path), path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=LOG_COLUMNS)
-            writer.writeheader()
-            writer.writerows(rows)
-
-    def append(self, row: dict) -> None:
-        with disk_errors(self.path), self.path.open("a", newline="") as f:
-            csv.DictWriter(f, fieldnames=LOG_COLUMNS).writerow(row)
-
-
 def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume: bool = False, force: bool = False,
                   progress: Callable[[dict], None] | None = None) -> dict:
     """Run the spreading scenario into ``run_dir``; return the summary (also in ``summary.json``).
@@ -263,7 +243,7 @@ def run_spreading(cfg: ScenarioConfig | None, run_dir: str | os.PathLike, resume
     schedule = Schedule.from_config(cfg, sim.dt)
     bounds = removal_bounds(cfg, 0.5e-6 * metadata["psd_sample"]["d_max_um"])
     run.record(LOG)
-    log = _Log(run_dir / LOG, resume_step if resume_step is not None else -1)
+    log = RunLog(run_dir / LOG, resume_step if resume_step is not None else -1, LOG_COLUMNS)
     series = None
     if schedule.snapshot_every:
         run.record_folder(SNAPSHOTS)
@@ -352,7 +332,7 @@ class _Rate:
         return self.value
 
 
-def _log_row(log: _Log, sim, schedule: Schedule, session_start: float, wall_before: float, rate: _Rate,
+def _log_row(log: RunLog, sim, schedule: Schedule, session_start: float, wall_before: float, rate: _Rate,
              balance) -> None:
     log.append({
         "step": sim.step_count, "time_s": repr(sim.step_count * sim.dt), "phase": schedule.phase(sim.step_count),
