@@ -48,6 +48,64 @@ def _repeat_finish(k, args):
         finish_step(*args)
 
 
+def time_kernels(sim: Simulation, threads: int, repeats: int, rounds: int, walls: bool = False) -> dict:
+    """Time ``pair_forces`` and ``finish_step`` on the current state of ``sim`` (a profile, not an API use).
+
+    Each of ``rounds`` rounds calls each kernel ``repeats`` times in a compiled loop, from the same
+    state (restored before every round). Returns n, listed_pairs and the seconds per call of each
+    round: pair_s, finish_s and, with ``walls``, finish_no_walls_s (``finish_step`` with no wall,
+    so finish_s - finish_no_walls_s is the walls' share).
+    """
+    sim.step(0)
+    sim._ensure_list()
+    numba.set_num_threads(threads)
+    lst, p = sim._list, sim._p  # the kernels' own arrays
+    dt = sim.dt
+    n, listed = len(p), int(lst.neighbours.size)
+    n_chunks = lst.part_bounds.shape[0] - 1
+    pair_args = (p.kinematics, lst.row_start, lst.neighbours, lst.owner, lst.spring, lst.flags,
+                 lst.radius_jkr, lst.bounds, lst.buf, lst.scratch, sim._prm, sim._cohesive, lst.reach,
+                 dt, sim._box.periodic, sim._box.lengths, sim.max_overlap_fraction, np.zeros(lst.bounds.size - 1))
+
+    def finish_args(wall_kind, wall_geometry, wall_velocity, wall_cohesive):
+        return (p.velocities, p.omegas, p.kinematics, p.masses, p.inertia, p.inv_mass, p.inv_inertia, p.force,
+                p.torque, lst.buf, lst.spans, sim._gravity, wall_kind, wall_geometry, wall_velocity,
+                wall_cohesive, p.wall_spring, p.wall_flags, p.wall_radius_jkr, sim._prm, sim._cohesive, lst.reach,
+                dt, dt, True, False, sim._box.periodic, sim._box.lo, sim._box.lengths, p.reference,
+                0.5 * sim._skin, sim._removal_lo, sim._removal_hi, lst.part_bounds, np.zeros(n_chunks),
+                np.zeros(n_chunks, np.int64), np.zeros(n_chunks, np.int64), np.zeros(n_chunks))
+
+    with_walls = finish_args(sim._wall_kind, sim._wall_geometry, sim._wall_velocity, sim._wall_cohesive())
+    no_walls = finish_args(sim._wall_kind[:0], sim._wall_geometry[:0], sim._wall_velocity[:0],
+                           sim._wall_cohesive()[:0])
+    state = [a for a in (p.kinematics, p.velocities, p.omegas, p.wall_spring, p.wall_flags, p.wall_radius_jkr,
+                         lst.spring, lst.flags, lst.radius_jkr, lst.buf)]
+    saved = [a.copy() for a in state]
+
+    def restore():
+        for a, s in zip(state, saved):
+            a[...] = s
+
+    _repeat_pairs(1, pair_args)
+    _repeat_finish(1, with_walls)
+    if walls:
+        _repeat_finish(1, no_walls)
+    out = {"n": n, "listed_pairs": listed, "pair_s": [], "finish_s": [], "finish_no_walls_s": []}
+    for _ in range(rounds):
+        for key, kernel, args in (("pair_s", _repeat_pairs, pair_args), ("finish_s", _repeat_finish, with_walls),
+                                  ("finish_no_walls_s", _repeat_finish, no_walls)):
+            if key == "finish_no_walls_s" and not walls:
+                continue
+            restore()
+            start = time.perf_counter()
+            kernel(repeats, args)
+            out[key].append((time.perf_counter() - start) / repeats)
+    restore()
+    if not walls:
+        del out["finish_no_walls_s"]
+    return out
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=20000, help="number of particles (default 20000)")
@@ -66,39 +124,9 @@ def main(argv=None) -> dict:
     sim.add_wall(PlaneWall(z=0.0))
     sim.add_particles(positions, radii)
     sim.step(20)
-    numba.set_num_threads(args.threads)
-    lst, p = sim._list, sim._p  # the kernels' own arrays (a profile, not an API use)
-    n, listed = len(p), int(lst.neighbours.size)
-    n_chunks = lst.part_bounds.shape[0] - 1
-    pair_args = (p.kinematics, lst.row_start, lst.neighbours, lst.owner, lst.spring, lst.flags,
-                 lst.radius_jkr, lst.bounds, lst.buf, lst.scratch, sim._prm, sim._cohesive, lst.reach,
-                 DT, sim._box.periodic, sim._box.lengths, sim.max_overlap_fraction, np.zeros(lst.bounds.size - 1))
-    finish_args = (p.velocities, p.omegas, p.kinematics, p.masses, p.inertia, p.inv_mass, p.inv_inertia, p.force,
-                   p.torque, lst.buf, lst.spans, sim._gravity, sim._wall_kind, sim._wall_geometry,
-                   sim._wall_velocity, sim._wall_cohesive(), p.wall_spring, p.wall_flags, p.wall_radius_jkr, sim._prm,
-                   sim._cohesive, lst.reach, DT, DT, True, False, sim._box.periodic, sim._box.lo, sim._box.lengths,
-                   p.reference, 0.5 * sim._skin, sim._removal_lo, sim._removal_hi, lst.part_bounds,
-                   np.zeros(n_chunks), np.zeros(n_chunks, np.int64), np.zeros(n_chunks, np.int64), np.zeros(n_chunks))
-    state = [a for a in (p.kinematics, p.velocities, p.omegas, p.wall_spring, p.wall_flags, p.wall_radius_jkr,
-                         lst.spring, lst.flags, lst.radius_jkr, lst.buf)]
-    saved = [a.copy() for a in state]
-
-    def restore():
-        for a, s in zip(state, saved):
-            a[...] = s
-
-    _repeat_pairs(1, pair_args)
-    _repeat_finish(1, finish_args)
-    pair_s, finish_s = [], []
-    for _ in range(args.rounds):
-        restore()
-        start = time.perf_counter()
-        _repeat_pairs(args.repeats, pair_args)
-        pair_s.append((time.perf_counter() - start) / args.repeats)
-        start = time.perf_counter()
-        _repeat_finish(args.repeats, finish_args)
-        finish_s.append((time.perf_counter() - start) / args.repeats)
-    restore()
+    timing = time_kernels(sim, args.threads, args.repeats, args.rounds)
+    n, listed = timing["n"], timing["listed_pairs"]
+    pair_s, finish_s = timing["pair_s"], timing["finish_s"]
     pair, finish = statistics.median(pair_s), statistics.median(finish_s)
     result = {"n": n, "threads": args.threads, "cohesive": bool(args.cohesion),
               "listed_pairs_per_particle": round(listed / n, 3),

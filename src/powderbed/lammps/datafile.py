@@ -10,13 +10,14 @@ import numpy as np
 def write_sphere_data(path: str | Path, positions: np.ndarray, radii: np.ndarray, density: float,
                       box_lo, box_hi, ids: np.ndarray | None = None, velocities: np.ndarray | None = None,
                       title: str = "powderbed particles", types: np.ndarray | None = None,
-                      n_types: int | None = None) -> Path:
+                      n_types: int | None = None, angular_velocities: np.ndarray | None = None) -> Path:
     """Write spheres to a LAMMPS data file read by `read_data` with `atom_style sphere`.
 
     Args:
         positions: (N, 3) centres (m); radii: (N,) (m); density: rho_p (kg/m^3).
         box_lo, box_hi: (3,) box corners (m). ids: (N,) positive LAMMPS atom ids (default 1..N).
         velocities: (N, 3) (m/s) or None for particles at rest.
+        angular_velocities: (N, 3) (rad/s) or None for no spin (written only with ``velocities``).
         types: (N,) atom types 1..n_types (default all 1); n_types: the number of types declared
         (default the largest type).
     """
@@ -45,6 +46,8 @@ def write_sphere_data(path: str | Path, positions: np.ndarray, radii: np.ndarray
         if velocities is not None:
             velocities = np.asarray(velocities, dtype=np.float64).reshape(n, 3)
             out.write("\nVelocities\n\n")
-            table = np.column_stack([ids, velocities, np.zeros((n, 3))])
+            spins = (np.zeros((n, 3)) if angular_velocities is None
+                     else np.asarray(angular_velocities, dtype=np.float64).reshape(n, 3))
+            table = np.column_stack([ids, velocities, spins])
             np.savetxt(out, table, fmt=["%d"] + ["%.17g"] * 6)
     return path

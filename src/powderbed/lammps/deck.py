@@ -172,8 +172,12 @@ def _uncontact_commands(plan: SpreadingPlan, cohesion: bool) -> list[str]:
 
 
 def build_deck(plan: SpreadingPlan, restart_file: str | None = None, restart_step: int = 0,
-               provenance: str = "") -> str:
+               provenance: str = "", start_step: int = 0) -> str:
     """The input deck; with `restart_file`, a deck continuing from it (at time step `restart_step`).
+
+    `start_step` > 0 (without `restart_file`): the data file holds the state at that time step
+    (e.g. a snapshot of another run), and the deck sets the step counter and the simulated time
+    (`reset_timestep N time t`) so that the blade and the phases continue from there.
 
     All paths are relative to the run directory, where LAMMPS is started.
     """
@@ -187,6 +191,8 @@ def build_deck(plan: SpreadingPlan, restart_file: str | None = None, restart_ste
             "boundary m p fm", "processors * * 1", "comm_modify vel yes",
             f"read_data {DATA_FILE}",
         ]
+        if start_step:
+            lines.append(f"reset_timestep {start_step} time {start_step * plan.dt:.17g}")
     else:
         lines += ["processors * * 1", f"read_restart {restart_file}", "comm_modify vel yes"]
     lines += [
@@ -220,7 +226,7 @@ def build_deck(plan: SpreadingPlan, restart_file: str | None = None, restart_ste
                   "dump_modify snapshots sort id time yes units yes"]
     installed: bool | None = None  # cohesion of the contact model currently defined in the deck
     for phase in plan.phases:
-        if phase.end_step <= restart_step:
+        if phase.end_step <= max(restart_step, start_step):
             continue
         cohesion = not (plan.cohesionless_deposition and phase.name == "deposition")
         lines += ["", f"# phase: {phase.name}, until t = {phase.end_step * plan.dt:.6g} s"]

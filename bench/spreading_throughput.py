@@ -1,0 +1,294 @@
+"""Throughput of the spreading scenario itself, phase by phase: native engine vs LAMMPS (issue 12).
+
+    python bench/spreading_throughput.py LAYER_DIR [--at 0.01 0.1 0.4 0.9 1.3] [--steps 2000]
+        [--threads 1] [--rounds 2] [--no-peer] [-o results.jsonl]
+
+LAYER_DIR is one layer of a reference-scale run that took snapshots, e.g. a layer of
+``powderbed study bench/studies/reference_w025_s1.toml -o runs/reference_w025_s1`` (a study
+takes a snapshot every 0.1 s by default): ``runs/reference_w025_s1/layers/g0.5_s1``.
+
+For every window start ``--at`` (simulated s) the state is the run's snapshot at that time;
+where none was taken, the nearest earlier one (or the run's exact initial powder, regenerated
+from its seed) is stepped there by the native engine, untimed. From that state both engines
+then run ``--steps`` steps with the run's config, dt and walls (the blade where the schedule
+puts it), taking turns (native, LAMMPS, native, LAMMPS, ...) for ``--rounds`` rounds, on the
+same number of cores (``--threads`` numba threads vs as many MPI ranks). Both start without
+tangential contact history (a snapshot holds none), so both do the same work.
+
+Printed per window and engine, as JSON lines: particle-steps/s (median over the rounds),
+list rebuilds per 1000 steps, and where the time goes:
+
+- native: rebuilds (timed around the engine's list rebuild), the pair kernel and the
+  per-particle kernel (``bench/engine_kernels.time_kernels`` on the window's final state:
+  the walls' share is the per-particle kernel with and without walls), and the rest
+  (Python between kernel calls, the energy guard, ...);
+- LAMMPS, twice: ``lammps`` is the backend's deck (atom types by radius class, eta_0 per class
+  pair, SPEC physics), ``lammps_1type`` the same with one atom type (one eta_0 for all pairs,
+  the fastest LAMMPS setting, as the settled-bed peer); each with its own timing breakdown (Pair, Neigh, Comm, Modify = walls + integration + gravity,
+  Output, Other) and "Neighbor list builds".
+
+A final line gives the ratio native / LAMMPS per window and the extrapolated wall time of a
+whole layer of the source run and of a full-width ``reference`` layer (W = 1 mm, the same
+particle-steps per unit width): sum over windows of the particle-steps of the part of the
+source run's log.csv that the window represents, divided by the window's throughput.
+Windows are assigned to the parts of the run by the midpoints between window starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import re
+import statistics
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from engine_kernels import time_kernels  # noqa: E402
+
+import powderbed  # noqa: E402
+from powderbed.config import load_config  # noqa: E402
+from powderbed.engine import BladeWall, PlaneWall, Simulation  # noqa: E402
+from powderbed.io import read_frame  # noqa: E402
+from powderbed.lammps.datafile import write_sphere_data  # noqa: E402
+from powderbed.lammps.deck import DATA_FILE, DECK_FILE, Phase, build_deck, plan_from_config  # noqa: E402
+from powderbed.lammps.model import radius_classes  # noqa: E402
+from powderbed.lammps.runtime import run_lammps  # noqa: E402
+from powderbed.scenarios.spreading import generate_powder, removal_bounds, time_step  # noqa: E402
+
+#: LAMMPS timing-breakdown rows (section name, share of the loop time in %)
+_BREAKDOWN = re.compile(r"^(Pair|Neigh|Comm|Modify|Output|Other)\s*\|.*\|\s*([0-9.]+)\s*$")
+_BUILDS = re.compile(r"^Neighbor list builds\s*=\s*(\d+)")
+#: width of the full reference layer (m)
+REFERENCE_WIDTH = 1e-3
+
+
+def _snapshots(layer_dir: Path) -> list[tuple[float, Path]]:
+    out = []
+    for path in sorted((layer_dir / "snapshots").glob("snapshot_*.h5")):
+        out.append((float(read_frame(path).time), path))
+    return out
+
+
+def _phase(cfg, t: float) -> str:
+    if t < cfg.phases.deposition_s:
+        return "deposition"
+    return "spreading" if t < cfg.spreading_end_s() else "relaxation"
+
+
+def build_native(cfg, frame_or_powder, dt: float, time_s: float, threads: int) -> Simulation:
+    """The scenario's Simulation holding the given particles at ``time_s`` (blade where the schedule puts it)."""
+    positions, radii, velocities, spins = frame_or_powder
+    g = cfg.geometry
+    material = cfg.material.to_material()
+    if cfg.preparation.cohesionless_deposition and time_s < cfg.phases.deposition_s:
+        material = material.with_surface_energy(0.0)
+    sim = Simulation(material, box_lo=(0.0, 0.0, 0.0),
+                     box_hi=(g.length_mm * 1e-3, g.width_mm * 1e-3, cfg.domain_height_m()),
+                     periodic=(False, True, False), dt=dt, gravity=(0.0, 0.0, -cfg.material.gravity_m_s2),
+                     threads=threads, skin=cfg.numerics.skin_um * 1e-6 if cfg.numerics.skin_um is not None else None,
+                     max_overlap_fraction=cfg.numerics.max_overlap_fraction)
+    sim.add_particles(positions, radii, velocities, spins)
+    sim.add_wall(PlaneWall(z=0.0, cohesion=g.substrate_cohesion))
+    moving = time_s >= cfg.phases.deposition_s
+    x_front = g.blade_start_x_mm * 1e-3 + (cfg.phases.blade_velocity_mm_s * 1e-3 * (time_s - cfg.phases.deposition_s)
+                                           if moving else 0.0)
+    sim.add_wall(BladeWall(x_front=x_front, z_bottom=g.gap_um * 1e-6, thickness=g.blade_thickness_mm * 1e-3,
+                           velocity=cfg.phases.blade_velocity_mm_s * 1e-3 if moving else 0.0,
+                           cohesion=g.blade_cohesion))
+    lo, hi = removal_bounds(cfg, float(radii.max()))
+    sim.set_removal(x_min=lo[0], x_max=hi[0], z_min=lo[2])
+    sim.time = time_s
+    return sim
+
+
+def window_state(cfg, layer_dir: Path, snapshots, t: float, dt: float, threads: int):
+    """(positions, radii, velocities, spins, start step) of the run at time ``t`` (s)."""
+    step = round(t / dt)
+    earlier = [(ts, p) for ts, p in snapshots if round(ts / dt) <= step]
+    if earlier:
+        ts, path = earlier[-1]
+        frame = read_frame(path)
+        state = (frame.positions, frame.radii, frame.velocities, frame.angular_velocities)
+        start = round(ts / dt)
+    else:
+        radii, positions = generate_powder(cfg, np.random.default_rng(cfg.seed))
+        state, start = (positions, radii, None, None), 0
+    if start == step:
+        return (*state, step)
+    if _phase(cfg, start * dt) != _phase(cfg, t):
+        raise SystemExit(f"no snapshot of {layer_dir} in the phase of t = {t} s to start from; choose another --at")
+    sim = build_native(cfg, state, dt, start * dt, threads)
+    sim.step(step - start)
+    return sim.positions, sim.radii, sim.velocities, sim.angular_velocities, step
+
+
+def native_window(cfg, state, dt: float, step: int, steps: int, threads: int, kernels: bool) -> dict:
+    positions, radii, velocities, spins = state
+    sim = build_native(cfg, (positions, radii, velocities, spins), dt, step * dt, threads)
+    sim.step(1)  # the first list, untimed (LAMMPS's setup is untimed too)
+    rebuild_s = [0.0]
+    rebuild = sim._rebuild  # a profile, not an API use
+
+    def timed_rebuild(sort: bool) -> None:
+        start = time.perf_counter()
+        rebuild(sort)
+        rebuild_s[0] += time.perf_counter() - start
+
+    sim._rebuild = timed_rebuild
+    rebuilds0, n0 = sim.rebuild_count, sim.n_particles
+    start = time.perf_counter()
+    sim.step(steps)
+    wall = time.perf_counter() - start
+    n_mean = 0.5 * (n0 + sim.n_particles)
+    out = {"engine": "native", "wall_s": wall, "particle_steps_per_s": n_mean * steps / wall,
+           "rebuilds_per_1000_steps": 1000.0 * (sim.rebuild_count - rebuilds0) / steps,
+           "n_particles": n_mean, "removed": sim.removed_count}
+    if kernels:
+        t = time_kernels(sim, threads, repeats=20, rounds=3, walls=True)
+        pair, finish = statistics.median(t["pair_s"]), statistics.median(t["finish_s"])
+        walls = max(0.0, finish - statistics.median(t["finish_no_walls_s"]))
+        shares = {"rebuild": rebuild_s[0] / wall, "pair_kernel": pair * steps / wall,
+                  "particle_kernel": (finish - walls) * steps / wall, "walls": walls * steps / wall}
+        shares["python_and_other"] = 1.0 - sum(shares.values())
+        out["time_share"] = {k: round(v, 4) for k, v in shares.items()}
+        out["listed_pairs_per_particle"] = round(t["listed_pairs"] / t["n"], 2)
+    return out
+
+
+def lammps_window(cfg, state, dt: float, step: int, steps: int, ranks: int, one_type: bool = False) -> dict:
+    """The window in LAMMPS with the backend's deck; ``one_type``: a single atom type (one eta_0,
+    calibrated on the median pair, as the settled-bed peer of engine_throughput.py), the fastest
+    LAMMPS setting but not the same damping physics."""
+    positions, radii, velocities, spins = state
+    plan = plan_from_config(cfg, radii, dt)
+    plan = replace(plan, phases=(Phase(_phase(cfg, step * dt), step + steps),), log_every=steps,
+                   checkpoint_every=2**30, snapshot_every=0)
+    if one_type:
+        plan = replace(plan, classes=radius_classes(plan.material, float(radii.min()), float(radii.max()),
+                                                    tolerance=math.inf))
+    with tempfile.TemporaryDirectory(prefix="powderbed-spreading-bench-") as tmp:
+        work = Path(tmp)
+        (work / "lammps").mkdir()
+        lo, hi = plan.box()
+        write_sphere_data(work / DATA_FILE, positions, radii, plan.material.density, lo, hi,
+                          velocities=velocities if velocities is not None else np.zeros_like(positions),
+                          angular_velocities=spins, types=plan.classes.type_of(radii), n_types=plan.classes.n)
+        (work / DECK_FILE).write_text(build_deck(plan, start_step=step, provenance="spreading_throughput bench"))
+        shares, builds, atoms = {}, [0], []
+
+        def scan(line: str) -> None:
+            line = line.strip()
+            m = _BREAKDOWN.match(line)
+            if m:
+                shares[m.group(1).lower()] = float(m.group(2)) / 100.0
+            m = _BUILDS.match(line)
+            if m:
+                builds[0] = int(m.group(1))
+            fields = line.split()
+            if len(fields) == 6 and fields[0].isdigit():
+                atoms.append(int(fields[2]))
+
+        result = run_lammps(DECK_FILE, ranks=ranks, cwd=work, log_file="lammps/log.lammps", on_line=scan)
+    wall = result.loop_times_s[-1]
+    n_mean = 0.5 * (atoms[0] + atoms[-1]) if atoms else float(len(radii))
+    return {"engine": "lammps_1type" if one_type else "lammps", "wall_s": wall, "particle_steps_per_s": n_mean * steps / wall,
+            "rebuilds_per_1000_steps": 1000.0 * builds[0] / steps, "n_particles": n_mean,
+            "time_share": shares, "types": plan.classes.n, "version": result.version}
+
+
+def _log_particle_steps(layer_dir: Path, bounds_s: list[float]) -> list[float]:
+    """Particle-steps of the source run between consecutive ``bounds_s`` (trapezoid over log.csv)."""
+    with (layer_dir / "log.csv").open(newline="") as f:
+        rows = [(float(r["time_s"]), int(r["step"]), int(r["n_particles"])) for r in csv.DictReader(f)]
+    t = np.array([r[0] for r in rows])
+    steps = np.array([r[1] for r in rows], dtype=np.float64)
+    n = np.array([r[2] for r in rows], dtype=np.float64)
+    seg = np.diff(steps) * 0.5 * (n[1:] + n[:-1])
+    mid = 0.5 * (t[1:] + t[:-1])
+    return [float(seg[(mid >= a) & (mid < b)].sum()) for a, b in zip(bounds_s[:-1], bounds_s[1:])]
+
+
+def main(argv=None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("layer_dir", type=Path, help="a layer of a reference-scale run with snapshots")
+    ap.add_argument("--at", type=float, nargs="+", default=[0.01, 0.1, 0.4, 0.9, 1.3],
+                    help="window start times (s), default 0.01 0.1 0.4 0.9 1.3")
+    ap.add_argument("--steps", type=int, default=2000, help="steps per window (default 2000)")
+    ap.add_argument("--threads", type=int, default=1, help="cores per engine: numba threads = MPI ranks (default 1)")
+    ap.add_argument("--rounds", type=int, default=2, help="turns per engine and window (default 2)")
+    ap.add_argument("--no-peer", action="store_true", help="native engine only")
+    ap.add_argument("-o", "--output", type=Path, help="also append the JSON lines to this file")
+    args = ap.parse_args(argv)
+    layer_dir = args.layer_dir
+    if not (layer_dir / "config.toml").exists():
+        ap.error(f"{layer_dir} holds no run (no config.toml): give a layer directory of a study or simulate run")
+    cfg = load_config(layer_dir / "config.toml")
+    radii0, _ = generate_powder(cfg, np.random.default_rng(cfg.seed))
+    dt = time_step(cfg, radii0)
+    snapshots = _snapshots(layer_dir)
+    starts = sorted(args.at)
+    lines: list[dict] = []
+
+    def emit(record: dict) -> None:
+        lines.append(record)
+        text = json.dumps(record)
+        print(text, flush=True)
+        if args.output:
+            with args.output.open("a") as f:
+                f.write(text + "\n")
+
+    common = {"layer": str(layer_dir), "gamma_mJ_m2": cfg.material.surface_energy_mJ_m2, "dt_s": dt,
+              "threads": args.threads, "steps": args.steps, "powderbed": powderbed.__version__}
+    rates = {}
+    for t in starts:
+        *state, step = window_state(cfg, layer_dir, snapshots, t, dt, args.threads)
+        runs = {"native": [], "lammps": [], "lammps_1type": []}
+        for r in range(args.rounds):
+            runs["native"].append(native_window(cfg, state, dt, step, args.steps, args.threads,
+                                                kernels=r == args.rounds - 1))
+            if not args.no_peer:
+                runs["lammps"].append(lammps_window(cfg, state, dt, step, args.steps, args.threads))
+                runs["lammps_1type"].append(lammps_window(cfg, state, dt, step, args.steps, args.threads,
+                                                          one_type=True))
+        for engine, records in runs.items():
+            if not records:
+                continue
+            best = dict(records[-1])
+            best["particle_steps_per_s"] = statistics.median(r["particle_steps_per_s"] for r in records)
+            best["rounds_particle_steps_per_s"] = [round(r["particle_steps_per_s"]) for r in records]
+            rates[(t, engine)] = best["particle_steps_per_s"]
+            emit({**common, "window_start_s": t, "phase": _phase(cfg, t), **best})
+    bounds = [0.0] + [0.5 * (a + b) for a, b in zip(starts[:-1], starts[1:])] + [cfg.phases.end_time_s]
+    work = _log_particle_steps(layer_dir, bounds)
+    scale = REFERENCE_WIDTH / (cfg.geometry.width_mm * 1e-3)
+    summary = {**common, "summary": True, "windows": starts, "window_particle_steps": work,
+               "log_complete": bool(abs(max(_log_times(layer_dir)) - cfg.phases.end_time_s) < 1e-9)}
+    for engine in ("native", "lammps", "lammps_1type"):
+        if (starts[0], engine) not in rates:
+            continue
+        layer = sum(w / rates[(t, engine)] for t, w in zip(starts, work))
+        summary[f"{engine}_layer_wall_s"] = layer
+        summary[f"{engine}_reference_layer_wall_h"] = layer * scale / 3600.0
+    if not args.no_peer:
+        for peer in ("lammps", "lammps_1type"):
+            summary[f"ratio_native_over_{peer}"] = {f"{t}": rates[(t, "native")] / rates[(t, peer)] for t in starts}
+    emit(summary)
+    return lines
+
+
+def _log_times(layer_dir: Path) -> list[float]:
+    with (layer_dir / "log.csv").open(newline="") as f:
+        return [float(r["time_s"]) for r in csv.DictReader(f)]
+
+
+if __name__ == "__main__":
+    main()
