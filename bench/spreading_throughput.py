@@ -226,12 +226,15 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--threads", type=int, default=1, help="cores per engine: numba threads = MPI ranks (default 1)")
     ap.add_argument("--rounds", type=int, default=2, help="turns per engine and window (default 2)")
     ap.add_argument("--no-peer", action="store_true", help="native engine only")
+    ap.add_argument("--skin-um", type=float, help="native Verlet skin (um) instead of the run's (a lever)")
     ap.add_argument("-o", "--output", type=Path, help="also append the JSON lines to this file")
     args = ap.parse_args(argv)
     layer_dir = args.layer_dir
     if not (layer_dir / "config.toml").exists():
         ap.error(f"{layer_dir} holds no run (no config.toml): give a layer directory of a study or simulate run")
     cfg = load_config(layer_dir / "config.toml")
+    if args.skin_um is not None:
+        cfg = cfg.with_updates({"numerics.skin_um": args.skin_um})
     radii0, _ = generate_powder(cfg, np.random.default_rng(cfg.seed))
     dt = time_step(cfg, radii0)
     snapshots = _snapshots(layer_dir)
@@ -247,6 +250,7 @@ def main(argv=None) -> list[dict]:
                 f.write(text + "\n")
 
     common = {"layer": str(layer_dir), "gamma_mJ_m2": cfg.material.surface_energy_mJ_m2, "dt_s": dt,
+              "skin_um": args.skin_um,
               "threads": args.threads, "steps": args.steps, "powderbed": powderbed.__version__}
     rates = {}
     for t in starts:

@@ -257,8 +257,9 @@ class NumericsConfig(_Section):
         None, ge=1, le=1024,
         description="numba threads; unset: one per 2000 particles, at most the cores (NUMBA_NUM_THREADS)")
     max_overlap_fraction: float = Field(
-        0.05, gt=0, lt=1.0,
-        description="stop as unstable when an overlap exceeds this fraction of the smaller radius (-)")
+        0.25, gt=0, lt=1.0,  # = engine.simulation.DEFAULT_MAX_OVERLAP_FRACTION (kept equal by a test)
+        description="stop as unstable when an overlap exceeds this fraction of the smaller radius, beyond the "
+                    "pair's adhesive equilibrium (-)")
 
 
 class OutputConfig(_Section):

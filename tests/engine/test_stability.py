@@ -155,9 +155,32 @@ def test_three_times_the_default_time_step_stops_with_the_clear_message(gamma):
     sim = bonded(gamma, on_wall=True, dt_factor=3.0, tangential_speed=1e-4, at_equilibrium=True)
     with pytest.raises(SimulationUnstable, match=r"time step dt = .* too large.*default dt"):
         sim.run(1e-4)
-    # the bound sits between what settles (2.5 x) and what gains energy (3 x, 2.5-fold in 1 ms)
+    # the bound (at the deepest overlap the default guard allows, 0.25 R beyond the equilibrium) sits
+    # above the default and below what gains energy (3 x, 2.5-fold in 1 ms)
     limit = largest_stable_time_step(sim.material, R12, sim.max_overlap_fraction)
-    assert 1.5 * sim.material.default_time_step(R12) < limit < 3 * sim.material.default_time_step(R12)
+    assert 1.3 * sim.material.default_time_step(R12) < limit < 3 * sim.material.default_time_step(R12)
+
+
+def test_the_config_default_overlap_guard_is_the_engines():
+    from powderbed.config import ScenarioConfig
+    from powderbed.engine.simulation import DEFAULT_MAX_OVERLAP_FRACTION
+    assert ScenarioConfig().numerics.max_overlap_fraction == DEFAULT_MAX_OVERLAP_FRACTION
+
+
+def test_a_quasi_static_squeeze_of_a_small_particle_does_not_trip_the_default_guard():
+    # a 12 um sphere pressed onto the substrate by 1 uN (here: a strong gravity), as a blade presses
+    # bonded particles: with E = 2.3 MPa that is a Hertz overlap of 0.06 R, stable, no instability
+    mat = Material(surface_energy=5e-4)
+    mass = mat.particle_mass(R12)
+    sim = Simulation(mat, box_lo=(0, 0, 0), box_hi=(SIDE, SIDE, SIDE), periodic=(True, True, False),
+                     gravity=(0, 0, -1e-6 / mass), threads=1)
+    sim.add_wall(PlaneWall(z=0.0))
+    xi = adhesive_equilibrium_overlap(R12, 5e-4, mat.effective_modulus)
+    sim.add_particles([[SIDE / 2, SIDE / 2, R12 - xi]], [R12])
+    sim.run(1e-3)
+    overlap = R12 - sim.positions[0, 2]
+    assert 0.05 * R12 < overlap - xi < 0.25 * R12
+    assert sim.kinetic_energy() < 1e-18
 
 
 def test_a_cohesive_pour_of_small_particles_runs_at_the_default_time_step():

@@ -136,9 +136,10 @@ def largest_stable_time_step(material: Material, r_min: float, max_overlap_fract
     """Largest dt (s) for which every contact of the smallest particle (radius ``r_min``, m)
     integrates stably, dashpots capped: STABLE_OMEGA_DT / omega of its stiffest mode, the
     Mindlin spring on a wall (R* = R, tangential mass 2/7 m) at the deepest overlap the guard
-    allows, the adhesive equilibrium plus ``max_overlap_fraction`` x R. About 2 x the
-    default dt (0.2 t_R) for the SPEC material at any gamma; with rolling resistance the
-    rolling spring stiffens that mode (``WALL_MODE_ROLLING``): about 1.6 x the default dt."""
+    allows, the adhesive equilibrium plus ``max_overlap_fraction`` x R. With the default guard
+    (0.25) about 1.45 x the default dt (0.2 t_R) for the SPEC material at any gamma (2 x with a
+    0.05 guard); with rolling resistance the rolling spring stiffens that mode
+    (``WALL_MODE_ROLLING``): about 1.15 x the default dt."""
     xi = adhesive_equilibrium_overlap(r_min, material.surface_energy, material.effective_modulus)
     xi += max_overlap_fraction * r_min
     k_t = 8.0 * material.effective_shear_modulus * math.sqrt(r_min * xi)

@@ -60,6 +60,11 @@ PARTICLES_PER_THREAD = 2000
 #: default Verlet skin in mean diameters (2.3 um for the default PSD): a thinner skin means
 #: fewer listed pairs (8 % faster on a settled bed than 0.1) but more frequent rebuilds
 DEFAULT_SKIN_PER_DIAMETER = 0.06
+#: default overlap guard: stop when an overlap exceeds this fraction of the smaller radius
+#: (beyond the pair's adhesive equilibrium). 0.05 stopped the quick preset at gamma = 0.5 as the
+#: blade pushed the cohesive heap: with the SPEC's soft E = 2.3 MPa, a load of 1 uN on a 12 um
+#: particle is a quasi-static overlap of 0.06 R, no instability (docs/engine.md, stability guard)
+DEFAULT_MAX_OVERLAP_FRACTION = 0.25
 
 # Prefer OpenMP (libgomp); numba otherwise falls back silently to the slow workqueue.
 if "NUMBA_THREADING_LAYER" not in os.environ:
@@ -124,7 +129,8 @@ class Simulation:
 
     def __init__(self, material: Material | None = None, box_lo=(0.0, 0.0, 0.0), box_hi=(1.0, 1.0, 1.0),
                  periodic=(False, True, False), dt: float | None = None, gravity=(0.0, 0.0, -GRAVITY),
-                 threads: int | None = None, skin: float | None = None, max_overlap_fraction: float = 0.05,
+                 threads: int | None = None, skin: float | None = None,
+                 max_overlap_fraction: float = DEFAULT_MAX_OVERLAP_FRACTION,
                  energy_growth_limit: float = 100.0):
         self._material = material if material is not None else Material()
         if not isinstance(self._material, Material):

@@ -1,0 +1,120 @@
+"""Compare the window statistics of studies against a reference-scale study (issue 18).
+
+    python bench/compare_layers.py --reference REF_DIR [REF_DIR ...] \
+        --candidate NAME=STUDY_DIR [NAME=STUDY_DIR ...] [--markdown] [-o comparison.jsonl]
+
+Each directory is the output of ``powderbed study`` (its layers.csv and strips.csv). Several
+reference directories are pooled (e.g. one per seed). For every gamma present in the reference
+and for every statistic of :data:`STATISTICS` the script prints the reference mean over its
+layers (seeds), the reference scatter, each candidate's mean, and the candidate's difference
+in units of that scatter (|z| <= 1: within the scatter).
+
+The scatter is the sample standard deviation between the reference layers (seeds) when there
+are at least 2 of them (``scatter_kind`` = "seeds"); with a single reference layer it is the
+strip-to-strip standard deviation of that layer (``scatter_kind`` = "strips", a proxy for the
+seed-to-seed scatter of a whole window, which it over-estimates by about sqrt(number of strips)
+for independent strips; the output says which was used).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import statistics
+from pathlib import Path
+
+#: the window statistics a miniature must reproduce (layers.csv / strips.csv columns)
+STATISTICS = ("phi_mean", "phi_gap", "exposed_fraction", "window_fill", "Sa", "Sq", "Ssk", "Sku", "Qk_std",
+              "Qk_skew", "Qpk_std", "Qpk_skew", "Lambda_mean", "n_particles")
+
+
+def _rows(path: Path) -> list[dict]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _value(row: dict, key: str) -> float:
+    try:
+        return float(row[key])
+    except (KeyError, ValueError):
+        return math.nan
+
+
+def load_study(study_dir: Path) -> tuple[list[dict], list[dict]]:
+    """(layers.csv rows, strips.csv rows) of a study directory; a clear error if it has none."""
+    layers, strips = study_dir / "layers.csv", study_dir / "strips.csv"
+    if not layers.exists():
+        raise SystemExit(f"{study_dir} has no layers.csv: give a finished `powderbed study` output directory")
+    return _rows(layers), _rows(strips) if strips.exists() else []
+
+
+def compare(reference: list[Path], candidates: dict[str, list[Path]]) -> list[dict]:
+    ref_layers, ref_strips = [], []
+    for path in reference:
+        layers, strips = load_study(path)
+        ref_layers += layers
+        ref_strips += strips
+    cand = {name: [row for path in paths for row in load_study(path)[0]] for name, paths in candidates.items()}
+    out = []
+    for gamma in sorted({float(r["gamma_mJ_m2"]) for r in ref_layers}):
+        ref = [r for r in ref_layers if float(r["gamma_mJ_m2"]) == gamma]
+        for key in STATISTICS:
+            values = [v for v in (_value(r, key) for r in ref) if math.isfinite(v)]
+            if not values:
+                continue
+            mean = statistics.fmean(values)
+            if len(values) >= 2:
+                scatter, kind = statistics.stdev(values), "seeds"
+            else:
+                strip_values = [v for v in (_value(s, key) for s in ref_strips if float(s["gamma_mJ_m2"]) == gamma)
+                                if math.isfinite(v)]
+                scatter = statistics.stdev(strip_values) if len(strip_values) >= 2 else math.nan
+                kind = "strips"
+            record = {"gamma_mJ_m2": gamma, "statistic": key, "reference_mean": mean, "reference_values": values,
+                      "scatter": scatter, "scatter_kind": kind}
+            for name, rows in cand.items():
+                cvals = [v for v in (_value(r, key) for r in rows if float(r["gamma_mJ_m2"]) == gamma)
+                         if math.isfinite(v)]
+                cmean = statistics.fmean(cvals) if cvals else math.nan
+                record[name] = cmean
+                record[f"{name}_z"] = (cmean - mean) / scatter if scatter and math.isfinite(scatter) else math.nan
+            out.append(record)
+    return out
+
+
+def markdown(records: list[dict], names: list[str]) -> str:
+    head = "| gamma (mJ/m^2) | statistic | reference | scatter | " + " | ".join(f"{n} (z)" for n in names) + " |"
+    lines = [head, "|" + "---|" * (4 + len(names))]
+    for r in records:
+        cells = [f"{r[n]:.4g} ({r[n + '_z']:+.1f})" if math.isfinite(r[n]) else "-" for n in names]
+        lines.append(f"| {r['gamma_mJ_m2']:g} | {r['statistic']} | {r['reference_mean']:.4g} | "
+                     f"{r['scatter']:.2g} ({r['scatter_kind']}) | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--reference", type=Path, nargs="+", required=True, help="reference-scale study directories")
+    ap.add_argument("--candidate", nargs="*", default=[], metavar="NAME=DIR[,DIR...]",
+                    help="studies to compare (several directories of one candidate separated by commas)")
+    ap.add_argument("--markdown", action="store_true", help="print a markdown table instead of JSON lines")
+    ap.add_argument("-o", "--output", type=Path, help="also write the JSON lines to this file")
+    args = ap.parse_args(argv)
+    candidates = {}
+    for item in args.candidate:
+        if "=" not in item:
+            ap.error(f"--candidate {item!r}: write NAME=STUDY_DIR")
+        name, dirs = item.split("=", 1)
+        candidates[name] = [Path(d) for d in dirs.split(",")]
+    records = compare(args.reference, candidates)
+    text = "\n".join(json.dumps(r) for r in records)
+    if args.output:
+        args.output.write_text(text + "\n")
+    print(markdown(records, list(candidates)) if args.markdown else text)
+    return records
+
+
+if __name__ == "__main__":
+    main()
