@@ -12,7 +12,9 @@ PSD's smallest diameter (12 um), not of the smallest generated particle, so that
 runs at the same dt.
 
 ``quick``: the quick preset's spreading run and layer analysis at each dt (phi for both
-h_ref, S_a, removed count), per seed and gamma.
+h_ref, S_a, removed count), per seed and gamma. Here dt = default is the scenario's own, 0.2
+t_R of the smallest particle of the seed's powder (about 1.2 x the PSD's 2.94e-7 s for the
+quick preset's ~930 particles): the time step a quick run really takes.
 
 Each case prints one JSON line; ``figure`` plots a file of them (one panel per measure,
 value relative to the dt/4 value of the same seed, mean and spread over seeds).
@@ -66,13 +68,13 @@ def quick_case(seed: int, factor: int, gamma_mJ: float, out: Path) -> dict:
     from powderbed.analysis.layer import AnalysisOptions, analyze_layer
     from powderbed.config import preset
     from powderbed.io import read_frame
-    from powderbed.scenarios.spreading import run_spreading
+    from powderbed.scenarios.spreading import generate_powder, run_spreading, time_step
     from powderbed.analysis.defaults import scenario_defaults
 
-    cfg = preset("quick")
-    dt0 = cfg.default_time_step()
-    cfg = cfg.with_updates({"seed": seed, "material.surface_energy_mJ_m2": gamma_mJ,
-                            "numerics.dt_s": dt0 / factor})
+    cfg = preset("quick").with_updates({"seed": seed, "material.surface_energy_mJ_m2": gamma_mJ})
+    # the default a user gets: 0.2 t_R of the smallest particle of this seed's powder
+    dt0 = time_step(cfg, generate_powder(cfg, np.random.default_rng(cfg.seed))[0])
+    cfg = cfg.with_updates({"numerics.dt_s": dt0 / factor})
     run_dir = out / f"quick_g{gamma_mJ:g}_s{seed}_f{factor}"
     start = time.perf_counter()
     summary = run_spreading(cfg, run_dir, resume=run_dir.exists(), force=False)
@@ -81,7 +83,8 @@ def quick_case(seed: int, factor: int, gamma_mJ: float, out: Path) -> dict:
     g = res.global_metrics
     row = {"case": "quick", "seed": seed, "gamma_mJ_m2": gamma_mJ, "dt_factor": factor, "dt_s": dt0 / factor,
            "removed": summary.get("removed_count"), "wall_s": wall}
-    for key in ("phi", "phi_mean", "phi_gap", "S_a_um", "S_a"):
+    for key in ("phi", "phi_mean", "phi_gap", "Sa", "Sq", "exposed_fraction", "Qk_std", "Lambda_mean",
+                "n_particles"):
         if key in g:
             row[key] = g[key]
     return row
