@@ -101,6 +101,12 @@ def main(argv=None) -> list[dict]:
                     help="studies to compare (several directories of one candidate separated by commas)")
     ap.add_argument("--markdown", action="store_true", help="print a markdown table instead of JSON lines")
     ap.add_argument("-o", "--output", type=Path, help="also write the JSON lines to this file")
+    ap.add_argument("--write-fidelity", metavar="PRESET",
+                    help="store the comparison of the single candidate, which is the preset PRESET, in "
+                         "src/powderbed/presets/fidelity.json (shown by the reports of studies of that preset)")
+    ap.add_argument("--summary", default="", help="with --write-fidelity: one sentence on what was compared")
+    ap.add_argument("--command", action="append", default=[],
+                    help="with --write-fidelity: a command that made the data (repeatable)")
     args = ap.parse_args(argv)
     candidates = {}
     for item in args.candidate:
@@ -113,7 +119,33 @@ def main(argv=None) -> list[dict]:
     if args.output:
         args.output.write_text(text + "\n")
     print(markdown(records, list(candidates)) if args.markdown else text)
+    if args.write_fidelity:
+        if len(candidates) != 1:
+            ap.error("--write-fidelity needs exactly one --candidate (the preset's study)")
+        write_fidelity(args.write_fidelity, records, next(iter(candidates)), args.summary, args.command)
     return records
+
+
+def write_fidelity(preset: str, records: list[dict], name: str, summary: str, commands: list[str]) -> Path:
+    """Store the comparison of preset ``preset`` (candidate ``name``) in the packaged fidelity.json."""
+    import subprocess
+
+    import powderbed
+    from powderbed import atomic
+
+    path = Path(__file__).resolve().parents[1] / "src" / "powderbed" / "presets" / "fidelity.json"
+    data = json.loads(path.read_text()) if path.exists() else {"presets": {}}
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=path.parent).stdout.strip()
+    keep = ("gamma_mJ_m2", "statistic", "reference_mean", "reference_values", "scatter", "scatter_kind")
+    data["presets"][preset] = {
+        "summary": summary, "commands": commands,
+        "made_with": f"powderbed {powderbed.__version__}, commit {commit or 'unknown'}",
+        "records": [{**{k: r[k] for k in keep}, "preset": r[name], "z": r[f"{name}_z"]} for r in records],
+    }
+    atomic.write_text(path, json.dumps(data, indent=1, allow_nan=True) + "\n")
+    print(f"written: {path}")
+    return path
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from powderbed import __version__, atomic
+from powderbed.study.fidelity import fidelity_html
 from powderbed.study.figures import FigureFile
 from powderbed.study.tables import StudyResults, layer_rows, strip_rows, swept_text, value_label
 
@@ -179,6 +180,7 @@ def write_report(results: StudyResults, figures: list[FigureFile], study_dir: st
 <p class="meta">powderbed {html.escape(__version__)} · {html.escape(str(study_dir.resolve()))}</p>
 <h2>Summary</h2>
 {summary}
+{fidelity_html(record['base_scenario_toml'])}
 <h2>Layers</h2>
 <p>One row per layer: the main global metrics over the analysis window (SPEC.md 4). Every metric is in
 the full table below and in <a href="layers.csv">layers.csv</a>.</p>
