@@ -3,7 +3,8 @@
     python bench/compare_layers.py --reference REF_DIR [REF_DIR ...] \
         --candidate NAME=STUDY_DIR [NAME=STUDY_DIR ...] [--markdown] [-o comparison.jsonl]
 
-Each directory is the output of ``powderbed study`` (its layers.csv and strips.csv). Several
+Each directory is the output of ``powderbed study`` (its layers.csv and strips.csv), or one
+analysed layer of a study (``STUDY/layers/g0.5_s1``). Several
 reference directories are pooled (e.g. one per seed). For every gamma present in the reference
 and for every statistic of :data:`STATISTICS` the script prints the reference mean over its
 layers (seeds), the reference scatter, each candidate's mean, and the candidate's difference
@@ -38,16 +39,25 @@ def _rows(path: Path) -> list[dict]:
 def _value(row: dict, key: str) -> float:
     try:
         return float(row[key])
-    except (KeyError, ValueError):
+    except (KeyError, ValueError, TypeError):  # missing, empty or null (a non-finite value)
         return math.nan
 
 
 def load_study(study_dir: Path) -> tuple[list[dict], list[dict]]:
-    """(layers.csv rows, strips.csv rows) of a study directory; a clear error if it has none."""
+    """(layer rows, strip rows) of a study directory (layers.csv, strips.csv) or of one analysed
+    layer of a study (``layers/<name>``: layer.json and analysis/metrics.json, for a study whose
+    other layers are still running); a clear error if it is neither."""
     layers, strips = study_dir / "layers.csv", study_dir / "strips.csv"
-    if not layers.exists():
-        raise SystemExit(f"{study_dir} has no layers.csv: give a finished `powderbed study` output directory")
-    return _rows(layers), _rows(strips) if strips.exists() else []
+    if layers.exists():
+        return _rows(layers), _rows(strips) if strips.exists() else []
+    record, metrics = study_dir / "layer.json", study_dir / "analysis" / "metrics.json"
+    if record.exists() and metrics.exists():
+        gamma = json.loads(record.read_text())["gamma_mJ_m2"]
+        data = json.loads(metrics.read_text())
+        return ([{"gamma_mJ_m2": gamma, **data["global"]}],
+                [{"gamma_mJ_m2": gamma, **strip} for strip in data["strips"]])
+    raise SystemExit(f"{study_dir} has no layers.csv and is no analysed study layer: give a finished "
+                     "`powderbed study` output directory or one of its analysed layers/<name>")
 
 
 def compare(reference: list[Path], candidates: dict[str, list[Path]]) -> list[dict]:
