@@ -171,8 +171,8 @@ def bonded_sphere_on_wall(dt: float, mu_r: float = 0.3) -> Simulation:
 
 
 def test_a_bonded_small_sphere_with_rolling_resistance_settles_at_the_largest_stable_time_step():
-    mat = bonded_sphere_on_wall(1e-9).material
-    limit = largest_stable_time_step(mat, 6e-6, 0.05)
+    probe = bonded_sphere_on_wall(1e-9)
+    limit = largest_stable_time_step(probe.material, 6e-6, probe.max_overlap_fraction)
     sim = bonded_sphere_on_wall(0.97 * limit)
     energies = [sim.kinetic_energy()]
     sim.run(2e-3, callback=lambda s: energies.append(s.kinetic_energy()), callback_every=20)
