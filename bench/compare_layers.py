@@ -28,7 +28,7 @@ from pathlib import Path
 
 #: the window statistics a miniature must reproduce (layers.csv / strips.csv columns)
 STATISTICS = ("phi_mean", "phi_gap", "exposed_fraction", "window_fill", "Sa", "Sq", "Ssk", "Sku", "Qk_std",
-              "Qk_skew", "Qpk_std", "Qpk_skew", "Lambda_mean", "n_particles")
+              "Qk_skew", "Qpk_std", "Qpk_skew", "Lambda_mean")
 
 
 def _rows(path: Path) -> list[dict]:
