@@ -32,6 +32,14 @@ whole layer of the source run and of a full-width ``reference`` layer (W = 1 mm,
 particle-steps per unit width): sum over windows of the particle-steps of the part of the
 source run's log.csv that the window represents, divided by the window's throughput.
 Windows are assigned to the parts of the run by the midpoints between window starts.
+
+With cohesion, a LAMMPS window is a fair peer only where the state holds no bonds: LAMMPS's
+JKR law is not SPEC's (docs/lammps.md), so a settled cohesive heap made by the native engine
+is not at rest in LAMMPS. From the reference run's 0.4 s snapshot (blade pushing the bonded
+heap) LAMMPS's kinetic energy jumped from 4e-11 J to 1e-4 J within 250 steps and the window
+did not finish in 14 min. Use the falling-deposition window (0.01 s) for the cohesive peer,
+``--gamma-mJ 0`` (the dry law on the same states) for the others, or ``--no-peer``. Each
+LAMMPS line records its kinetic energy at the window's start and end.
 """
 
 from __future__ import annotations
@@ -182,8 +190,12 @@ def lammps_window(cfg, state, dt: float, step: int, steps: int, ranks: int, one_
         write_sphere_data(work / DATA_FILE, positions, radii, plan.material.density, lo, hi,
                           velocities=velocities if velocities is not None else np.zeros_like(positions),
                           angular_velocities=spins, types=plan.classes.type_of(radii), n_types=plan.classes.n)
-        (work / DECK_FILE).write_text(build_deck(plan, start_step=step, provenance="spreading_throughput bench"))
-        shares, builds, atoms = {}, [0], []
+        deck = build_deck(plan, start_step=step, provenance="spreading_throughput bench")
+        deck = _region_from_its_current_place(deck, plan, step * dt)
+        # a handful of atoms of a snapshot that lie near the floor's edge leave LAMMPS's box (the floor
+        # is an infinite plane there, the native substrate ends at x = 0): count them, do not stop
+        (work / DECK_FILE).write_text(deck.replace("thermo_modify norm no lost error", "thermo_modify norm no lost ignore"))
+        shares, builds, atoms, kinetic = {}, [0], [], []
 
         def scan(line: str) -> None:
             line = line.strip()
@@ -196,13 +208,40 @@ def lammps_window(cfg, state, dt: float, step: int, steps: int, ranks: int, one_
             fields = line.split()
             if len(fields) == 6 and fields[0].isdigit():
                 atoms.append(int(fields[2]))
+                kinetic.append(float(fields[3]))
 
         result = run_lammps(DECK_FILE, ranks=ranks, cwd=work, log_file="lammps/log.lammps", on_line=scan)
     wall = result.loop_times_s[-1]
     n_mean = 0.5 * (atoms[0] + atoms[-1]) if atoms else float(len(radii))
     return {"engine": "lammps_1type" if one_type else "lammps", "wall_s": wall, "particle_steps_per_s": n_mean * steps / wall,
             "rebuilds_per_1000_steps": 1000.0 * builds[0] / steps, "n_particles": n_mean,
-            "time_share": shares, "types": plan.classes.n, "version": result.version}
+            "time_share": shares, "types": plan.classes.n, "version": result.version,
+            "atoms_deleted_or_lost": (atoms[0] - atoms[-1]) if atoms else 0,
+            "kinetic_energy_J": [kinetic[0], kinetic[-1]] if kinetic else None}
+
+
+def _region_from_its_current_place(deck: str, plan, time_s: float) -> str:
+    """Define the blade region where it stands at ``time_s`` and move it from there.
+
+    LAMMPS derives a moving region's velocity from the change of its displacement between
+    steps, starting from zero displacement, so a region defined with the displacement it has
+    at a later time (here: a window started from a snapshot mid-spreading) moves by that whole
+    displacement in one step: in the dry reference run's 0.4 s window the kinetic energy grew
+    from 1.9e-11 J to 1e-7..3e-6 J and the list was rebuilt every step. Defining the region at
+    its current place with a displacement that starts at zero removes the jump.
+    """
+    shift = plan.blade_front(time_s) - plan.blade_start
+    if shift == 0.0:
+        return deck
+    lines = []
+    for line in deck.splitlines():
+        if line.startswith("region blade block"):
+            words = line.split()
+            words[3], words[4] = f"{float(words[3]) + shift:.10g}", f"{float(words[4]) + shift:.10g}"
+            line = " ".join(words).replace("move v_blade_shift ", "move v_blade_shift_rel ")
+            lines.append(f"variable blade_shift_rel equal v_blade_shift-{shift:.17g}")
+        lines.append(line)
+    return "\n".join(lines) + "\n"
 
 
 def _log_particle_steps(layer_dir: Path, bounds_s: list[float]) -> list[float]:
@@ -227,6 +266,9 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--rounds", type=int, default=2, help="turns per engine and window (default 2)")
     ap.add_argument("--no-peer", action="store_true", help="native engine only")
     ap.add_argument("--skin-um", type=float, help="native Verlet skin (um) instead of the run's (a lever)")
+    ap.add_argument("--gamma-mJ", type=float,
+                    help="run the windows with this surface energy instead of the run's (the states stay the "
+                         "run's: e.g. the dry contact law on a cohesive run's spreading configuration)")
     ap.add_argument("-o", "--output", type=Path, help="also append the JSON lines to this file")
     args = ap.parse_args(argv)
     layer_dir = args.layer_dir
@@ -235,6 +277,9 @@ def main(argv=None) -> list[dict]:
     cfg = load_config(layer_dir / "config.toml")
     if args.skin_um is not None:
         cfg = cfg.with_updates({"numerics.skin_um": args.skin_um})
+    source_gamma = cfg.material.surface_energy_mJ_m2
+    if args.gamma_mJ is not None:
+        cfg = cfg.with_updates({"material.surface_energy_mJ_m2": args.gamma_mJ})
     radii0, _ = generate_powder(cfg, np.random.default_rng(cfg.seed))
     dt = time_step(cfg, radii0)
     snapshots = _snapshots(layer_dir)
@@ -250,7 +295,7 @@ def main(argv=None) -> list[dict]:
                 f.write(text + "\n")
 
     common = {"layer": str(layer_dir), "gamma_mJ_m2": cfg.material.surface_energy_mJ_m2, "dt_s": dt,
-              "skin_um": args.skin_um,
+              "skin_um": args.skin_um, "run_gamma_mJ_m2": source_gamma,
               "threads": args.threads, "steps": args.steps, "powderbed": powderbed.__version__}
     rates = {}
     for t in starts:
