@@ -320,7 +320,7 @@ def main(argv=None) -> list[dict]:
     work = _log_particle_steps(layer_dir, bounds)
     scale = REFERENCE_WIDTH / (cfg.geometry.width_mm * 1e-3)
     summary = {**common, "summary": True, "windows": starts, "window_particle_steps": work,
-               "log_complete": bool(abs(max(_log_times(layer_dir)) - cfg.phases.end_time_s) < 1e-9)}
+               "log_complete": bool(abs(max(_log_times(layer_dir)) - cfg.phases.end_time_s) < dt)}
     for engine in ("native", "lammps", "lammps_1type"):
         if (starts[0], engine) not in rates:
             continue
