@@ -158,3 +158,22 @@ def test_importing_without_the_lammps_output_names_the_missing_file(tiny_config,
     prepare_lammps_run(tiny_config, tmp_path)
     with pytest.raises(RunDirError, match="lammps/log.lammps is missing"):
         import_lammps_run(tmp_path)
+
+
+def test_a_dump_between_two_deletions_leaves_out_the_particles_past_the_substrate(tiny_config, tmp_path):
+    # fix evaporate deletes particles past x = L every 100 steps: a snapshot between two deletions
+    # can hold one 1 um past L (seen in a resumed study layer); it counts as removed, as natively
+    from powderbed.io import Box, ParticleFrame, write_frame
+    from powderbed.lammps.run import read_lammps_dump
+
+    radii, _ = generate_powder(tiny_config, np.random.default_rng(tiny_config.seed))
+    plan = plan_from_config(tiny_config, radii, time_step(tiny_config, radii))
+    length = plan.length
+    frame = ParticleFrame(positions=[[0.2e-3, 0.1e-3, 30e-6], [0.5e-3, 0.1e-3, 30e-6], [length + 1e-6, 0.1e-3, 30e-6]],
+                          radii=[20e-6, 20e-6, 20e-6], ids=[1, 2, 3],
+                          box=Box(lo=(-1e-4, 0.0, -1e-4), hi=(length + 1e-4, plan.width, 1e-3),
+                                  periodic=(False, True, False)))
+    write_frame(frame, tmp_path / "snap.lammpstrj", format="lammps")
+    read = read_lammps_dump(tmp_path / "snap.lammpstrj", plan)
+    assert read.ids.tolist() == [0, 1]
+    read.validate()  # inside the native box [0, L]

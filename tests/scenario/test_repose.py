@@ -163,13 +163,14 @@ def test_cohesion_steepens_the_heap(tmp_path, plain):
     # calibration sweep (docs/calibration.md): mu 0.5, mu_r 0: 3.4 deg at gamma = 0, 15.3 deg at 0.02 mJ/m^2
     cohesive = run_repose(ReposeConfig().with_updates({**TINY, "material.rolling_friction": 0.0,
                                                        "material.surface_energy_mJ_m2": 0.02}), tmp_path / "g")
-    assert cohesive["heap_height_mm"] > plain["heap_height_mm"]
+    # the tiny heap (~170 particles) is chaotic: which side of the 4-median-diameter "no heap"
+    # threshold it lands on depends on round-off (CPU, SIMD width). Its height does not: 0.145 vs
+    # 0.087 mm here (1.7 x); both were 'no heap' on this machine, 'too steep' on another.
+    assert cohesive["heap_height_mm"] > 1.3 * plain["heap_height_mm"]
     if cohesive["status"] == "fitted":
         assert cohesive["angle_deg"] > 10.0
         if plain["status"] == "fitted":
             assert cohesive["angle_deg"] > plain["angle_deg"] + 5.0
-    else:
-        assert cohesive["status"] == "too steep"
 
 
 def test_a_sweep_writes_its_table_and_figure_and_skips_finished_points(tmp_path):

@@ -137,9 +137,20 @@ def read_lammps_dump(path: Path, plan: SpreadingPlan) -> ParticleFrame:
     """A LAMMPS dump of the run as a ParticleFrame in the scenario's box, ids 0..N-1 as in the initial powder.
 
     The box is the native one, [0, L] x [0, W) x [0, domain top], extended behind x = 0 if
-    particles went under the resting blade during deposition.
+    particles went under the resting blade during deposition. Particles whose centre is past
+    x = L are left out: `fix evaporate` deletes them only every REMOVAL_EVERY steps, so a dump
+    between two deletions can hold a few (the native engine removes them at once); they count
+    as removed past x = L.
     """
     frame = read_frame(path, format="lammps")
+    beyond = frame.positions[:, 0] > plan.length
+    if beyond.any():
+        keep = ~beyond
+        frame = ParticleFrame(positions=frame.positions[keep], radii=frame.radii[keep], box=frame.box,
+                              ids=frame.ids[keep],
+                              velocities=None if frame.velocities is None else frame.velocities[keep],
+                              angular_velocities=None if frame.angular_velocities is None
+                              else frame.angular_velocities[keep], time=frame.time, metadata=frame.metadata)
     frame.ids = frame.ids - 1
     frame.positions[:, 1] %= plan.width  # LAMMPS may print y = W for a particle on the periodic face
     lo_x, top = 0.0, plan.domain_height
