@@ -33,13 +33,10 @@ particle-steps per unit width): sum over windows of the particle-steps of the pa
 source run's log.csv that the window represents, divided by the window's throughput.
 Windows are assigned to the parts of the run by the midpoints between window starts.
 
-With cohesion, a LAMMPS window is a fair peer only where the state holds no bonds: LAMMPS's
-JKR law is not SPEC's (docs/lammps.md), so a settled cohesive heap made by the native engine
-is not at rest in LAMMPS. From the reference run's 0.4 s snapshot (blade pushing the bonded
-heap) LAMMPS's kinetic energy jumped from 4e-11 J to 1e-4 J within 250 steps and the window
-did not finish in 14 min. Use the falling-deposition window (0.01 s) for the cohesive peer,
-``--gamma-mJ 0`` (the dry law on the same states) for the others, or ``--no-peer``. Each
-LAMMPS line records its kinetic energy at the window's start and end.
+A LAMMPS window starts without contact history, like the native one. LAMMPS's JKR law is not
+SPEC's (docs/lammps.md), so a heap bonded by the native law is not exactly at rest in LAMMPS:
+check that the kinetic energy each LAMMPS line records at the window's start and end stays
+small (from the reference run's 0.4 s snapshot at gamma = 0.5: 3.8e-11 -> 4.8e-11 J).
 """
 
 from __future__ import annotations
