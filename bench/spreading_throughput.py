@@ -61,13 +61,13 @@ from engine_kernels import time_kernels  # noqa: E402
 
 import powderbed  # noqa: E402
 from powderbed.config import load_config  # noqa: E402
-from powderbed.engine import BladeWall, PlaneWall, Simulation  # noqa: E402
+from powderbed.engine import Simulation  # noqa: E402
 from powderbed.io import read_frame  # noqa: E402
 from powderbed.lammps.datafile import write_sphere_data  # noqa: E402
 from powderbed.lammps.deck import DATA_FILE, DECK_FILE, Phase, build_deck, plan_from_config  # noqa: E402
 from powderbed.lammps.model import radius_classes  # noqa: E402
 from powderbed.lammps.runtime import run_lammps  # noqa: E402
-from powderbed.scenarios.spreading import generate_powder, removal_bounds, time_step  # noqa: E402
+from powderbed.scenarios.spreading import generate_powder, simulation_at, time_step  # noqa: E402
 
 #: LAMMPS timing-breakdown rows (section name, share of the loop time in %)
 _BREAKDOWN = re.compile(r"^(Pair|Neigh|Comm|Modify|Output|Other)\s*\|.*\|\s*([0-9.]+)\s*$")
@@ -92,26 +92,8 @@ def _phase(cfg, t: float) -> str:
 def build_native(cfg, frame_or_powder, dt: float, time_s: float, threads: int) -> Simulation:
     """The scenario's Simulation holding the given particles at ``time_s`` (blade where the schedule puts it)."""
     positions, radii, velocities, spins = frame_or_powder
-    g = cfg.geometry
-    material = cfg.material.to_material()
-    if cfg.preparation.cohesionless_deposition and time_s < cfg.phases.deposition_s:
-        material = material.with_surface_energy(0.0)
-    sim = Simulation(material, box_lo=(0.0, 0.0, 0.0),
-                     box_hi=(g.length_mm * 1e-3, g.width_mm * 1e-3, cfg.domain_height_m()),
-                     periodic=(False, True, False), dt=dt, gravity=(0.0, 0.0, -cfg.material.gravity_m_s2),
-                     threads=threads, skin=cfg.numerics.skin_um * 1e-6 if cfg.numerics.skin_um is not None else None,
-                     max_overlap_fraction=cfg.numerics.max_overlap_fraction)
-    sim.add_particles(positions, radii, velocities, spins)
-    sim.add_wall(PlaneWall(z=0.0, cohesion=g.substrate_cohesion))
-    moving = time_s >= cfg.phases.deposition_s
-    x_front = g.blade_start_x_mm * 1e-3 + (cfg.phases.blade_velocity_mm_s * 1e-3 * (time_s - cfg.phases.deposition_s)
-                                           if moving else 0.0)
-    sim.add_wall(BladeWall(x_front=x_front, z_bottom=g.gap_um * 1e-6, thickness=g.blade_thickness_mm * 1e-3,
-                           velocity=cfg.phases.blade_velocity_mm_s * 1e-3 if moving else 0.0,
-                           cohesion=g.blade_cohesion))
-    lo, hi = removal_bounds(cfg, float(radii.max()))
-    sim.set_removal(x_min=lo[0], x_max=hi[0], z_min=lo[2])
-    sim.time = time_s
+    sim, _ = simulation_at(cfg.with_updates({"numerics.threads": threads}), radii, positions, dt, time_s,
+                           velocities, spins)
     return sim
 
 

@@ -121,27 +121,42 @@ def generate_powder(cfg: ScenarioConfig, rng: np.random.Generator) -> tuple[np.n
 
 def build_simulation(cfg: ScenarioConfig, rng: np.random.Generator):
     """A fresh engine :class:`Simulation` of the scenario at t = 0, with its wall handles."""
+    radii, positions = generate_powder(cfg, rng)
+    return simulation_at(cfg, radii, positions, time_step(cfg, radii))
+
+
+def simulation_at(cfg: ScenarioConfig, radii: np.ndarray, positions: np.ndarray, dt: float, time_s: float = 0.0,
+                  velocities=None, angular_velocities=None, removal_r_max: float | None = None):
+    """The scenario's :class:`Simulation` holding the given particles (m, m/s, rad/s) at simulated
+    time ``time_s`` (s), the blade where and as the schedule has it then, and the blade's wall
+    handle. ``removal_r_max``: R_max of the initial powder (m) for the removal bounds (default:
+    of ``radii``). At t = 0 this is the start of a run (:func:`build_simulation`); later times
+    serve benchmarks that start from a snapshot."""
     from powderbed.engine import BladeWall, PlaneWall, Simulation
 
-    radii, positions = generate_powder(cfg, rng)
-    g = cfg.geometry
+    g, ph = cfg.geometry, cfg.phases
+    started = time_s > 0 and time_s >= ph.deposition_s  # at t = 0 the run itself starts the blade
     material = cfg.material.to_material()
-    if cfg.preparation.cohesionless_deposition:
+    if cfg.preparation.cohesionless_deposition and not started:
         material = material.with_surface_energy(0.0)
     sim = Simulation(material, box_lo=(0.0, 0.0, 0.0), box_hi=(g.length_mm * 1e-3, g.width_mm * 1e-3,
                                                                   cfg.domain_height_m()),
-                     periodic=(False, True, False), dt=time_step(cfg, radii),
+                     periodic=(False, True, False), dt=dt,
                      gravity=(0.0, 0.0, -cfg.material.gravity_m_s2), threads=cfg.numerics.threads,
                      skin=cfg.numerics.skin_um * 1e-6 if cfg.numerics.skin_um is not None else None,
                      max_overlap_fraction=cfg.numerics.max_overlap_fraction)
-    sim.add_particles(positions, radii)
+    sim.add_particles(positions, radii, velocities, angular_velocities)
     sim.add_wall(PlaneWall(z=0.0, cohesion=g.substrate_cohesion))
-    blade = sim.add_wall(BladeWall(x_front=g.blade_start_x_mm * 1e-3, z_bottom=g.gap_um * 1e-6,
-                                   thickness=g.blade_thickness_mm * 1e-3, velocity=0.0, cohesion=g.blade_cohesion))
+    speed = ph.blade_velocity_mm_s * 1e-3
+    x_front = g.blade_start_x_mm * 1e-3 + (speed * (time_s - ph.deposition_s) if started else 0.0)
+    blade = sim.add_wall(BladeWall(x_front=x_front, z_bottom=g.gap_um * 1e-6, thickness=g.blade_thickness_mm * 1e-3,
+                                   velocity=speed if started else 0.0, cohesion=g.blade_cohesion))
     # the substrate spans [0, L]: powder that leaves it at either end (behind the blade through the gap
     # during deposition, or past x = L) falls off and is removed
-    lo, hi = removal_bounds(cfg, float(radii.max()))
+    lo, hi = removal_bounds(cfg, float(radii.max()) if removal_r_max is None else removal_r_max)
     sim.set_removal(x_min=lo[0], x_max=hi[0], z_min=lo[2])
+    if time_s > 0:
+        sim.time = time_s
     return sim, blade
 
 
