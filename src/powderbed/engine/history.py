@@ -95,6 +95,62 @@ def import_entries(row_start, neighbours, ids, id_lo, id_hi, spring_in, flags_in
 
 
 @njit(cache=True, parallel=True)
+def carry_over(old_row_start, old_neighbours, old_ids, old_spring, old_flags, old_radius_jkr, row_start, neighbours,
+               ids):
+    """History arrays (spring (rows, P), flags (P,), a (P,)) for a new list, copied from the
+    active entries of the previous list directly (the same result as ``import_entries`` of
+    ``export_active``, without the sort and the searches).
+
+    A pair is matched through the particles' ids; its tangential spring changes sign when the
+    other particle becomes the row particle. Rows of the new list must be in ascending order of j
+    (``neighbours.build_half_list``). Entries of particles no longer present are dropped.
+    """
+    p_total = neighbours.shape[0]
+    rows = old_spring.shape[0]
+    spring = np.zeros((rows, p_total))
+    flags = np.zeros(p_total, dtype=np.uint8)
+    radius_jkr = np.zeros(p_total)
+    n_old = old_row_start.shape[0] - 1
+    top = 0
+    for k in range(old_ids.shape[0]):
+        top = max(top, old_ids[k])
+    for k in range(ids.shape[0]):
+        top = max(top, ids[k])
+    where = np.full(top + 1, -1, dtype=np.int64)
+    for k in prange(ids.shape[0]):
+        where[ids[k]] = k
+    for i in prange(n_old):
+        for p in range(old_row_start[i], old_row_start[i + 1]):
+            if old_flags[p] == 0:
+                continue
+            a = where[old_ids[i]]
+            b = where[old_ids[old_neighbours[p]]]
+            if a < 0 or b < 0:
+                continue
+            sign = 1.0
+            if a > b:
+                a, b = b, a
+                sign = -1.0
+            # binary search for b in row a (ascending)
+            lo = row_start[a]
+            hi = row_start[a + 1]
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if neighbours[mid] < b:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            if lo < row_start[a + 1] and neighbours[lo] == b:
+                for d in range(3):
+                    spring[d, lo] = sign * old_spring[d, p]
+                for d in range(3, rows):
+                    spring[d, lo] = old_spring[d, p]
+                flags[lo] = old_flags[p]
+                radius_jkr[lo] = old_radius_jkr[p]
+    return spring, flags, radius_jkr
+
+
+@njit(cache=True, parallel=True)
 def contacts_first(row_start, neighbours, spring, flags, radius_jkr, positions, radii, periodic, box_len):
     """Reorder each list row in place so that the pairs in contact (overlapping now, or with
     history: flags != 0) come first, keeping the order within both groups.

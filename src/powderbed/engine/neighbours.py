@@ -96,69 +96,140 @@ def minimum_image(dx, length, periodic):
     return dx
 
 
+#: rows of the half list written in the single scan; longer rows are scanned a second time
+ROW_CAPACITY = 16
+
+
+@njit(cache=True, inline="always")
+def _cell_span(x, reach, origin, length, n_cells):
+    """Unwrapped cell indices [lo, hi] along one axis that a sphere of radius ``reach`` (m) about
+    ``x`` (m) touches."""
+    lo = int(math.floor((x - reach - origin) / length))
+    hi = int(math.floor((x + reach - origin) / length))
+    return lo, hi
+
+
 @njit(cache=True)
-def _scan_neighbours(i, positions, radii, keys, start, count, periodic, box_len, extra, out, fill):
-    """Count (fill=False) or write into ``out`` (fill=True) the half-list neighbours of i."""
-    key = keys[i]
-    cz = key % count[2]
-    cy = (key // count[2]) % count[1]
-    cx = key // (count[2] * count[1])
+def _scan_neighbours(i, positions, radii, start, origin, length, count, periodic, box_len, extra, r_max,
+                     out, capacity):
+    """Half-list neighbours j > i of particle i, written to ``out`` while fewer than ``capacity``;
+    returns their number.
+
+    The cells scanned are those within r_i + r_max + extra of particle i (unwrapped indices,
+    each cell once on a periodic axis), and a cell is skipped when its box lies farther than
+    that: small particles scan far fewer candidates than with cells of the largest pair's reach.
+    """
     xi = positions[i, 0]
     yi = positions[i, 1]
     zi = positions[i, 2]
     ri = radii[i]
+    reach_i = ri + r_max + extra
+    reach2 = reach_i * reach_i
+    x_lo, x_hi = _cell_span(xi, reach_i, origin[0], length[0], count[0])
+    y_lo, y_hi = _cell_span(yi, reach_i, origin[1], length[1], count[1])
+    z_lo, z_hi = _cell_span(zi, reach_i, origin[2], length[2], count[2])
+    # each cell once: a periodic span covering the whole axis is cut to one period; an open
+    # axis is clamped to the grid (the grid covers the particles there)
+    if periodic[0]:
+        if x_hi - x_lo + 1 > count[0]:
+            x_lo, x_hi = 0, count[0] - 1
+    else:
+        x_lo, x_hi = max(x_lo, 0), min(x_hi, count[0] - 1)
+    if periodic[1]:
+        if y_hi - y_lo + 1 > count[1]:
+            y_lo, y_hi = 0, count[1] - 1
+    else:
+        y_lo, y_hi = max(y_lo, 0), min(y_hi, count[1] - 1)
+    if periodic[2]:
+        if z_hi - z_lo + 1 > count[2]:
+            z_lo, z_hi = 0, count[2] - 1
+    else:
+        z_lo, z_hi = max(z_lo, 0), min(z_hi, count[2] - 1)
     found = 0
-    lo_x = -1 if count[0] > 1 else 0
-    lo_y = -1 if count[1] > 1 else 0
-    lo_z = -1 if count[2] > 1 else 0
-    for oz in range(lo_z, -lo_z + 1):
-        z = cz + oz
-        if z < 0 or z >= count[2]:
-            if not periodic[2]:
+    nyz = count[1] * count[2]
+    for ux in range(x_lo, x_hi + 1):
+        x = ux if ux >= 0 else ux + count[0]
+        x = x if x < count[0] else x - count[0]
+        # particles are sorted by cell, x slowest: a slab (column) whose particles all precede
+        # i holds no j > i
+        if start[(x + 1) * nyz] <= i + 1:
+            continue
+        # distance from particle i to the cell's slab (minimum image on a periodic axis)
+        gx = minimum_image(xi - (origin[0] + (ux + 0.5) * length[0]), box_len[0], periodic[0])
+        gx = max(abs(gx) - 0.5 * length[0], 0.0)
+        gx2 = gx * gx
+        if gx2 >= reach2:
+            continue
+        for uy in range(y_lo, y_hi + 1):
+            y = uy if uy >= 0 else uy + count[1]
+            y = y if y < count[1] else y - count[1]
+            column = (x * count[1] + y) * count[2]
+            if start[column + count[2]] <= i + 1:
                 continue
-            z %= count[2]
-        for oy in range(lo_y, -lo_y + 1):
-            y = cy + oy
-            if y < 0 or y >= count[1]:
-                if not periodic[1]:
+            gy = minimum_image(yi - (origin[1] + (uy + 0.5) * length[1]), box_len[1], periodic[1])
+            gy = max(abs(gy) - 0.5 * length[1], 0.0)
+            gxy2 = gx2 + gy * gy
+            if gxy2 >= reach2:
+                continue
+            for uz in range(z_lo, z_hi + 1):
+                z = uz if uz >= 0 else uz + count[2]
+                z = z if z < count[2] else z - count[2]
+                c = column + z
+                j_lo = max(start[c], i + 1)
+                if j_lo >= start[c + 1]:
                     continue
-                y %= count[1]
-            for ox in range(lo_x, -lo_x + 1):
-                x = cx + ox
-                if x < 0 or x >= count[0]:
-                    if not periodic[0]:
-                        continue
-                    x %= count[0]
-                c = (x * count[1] + y) * count[2] + z
-                for j in range(max(start[c], i + 1), start[c + 1]):
+                gz = minimum_image(zi - (origin[2] + (uz + 0.5) * length[2]), box_len[2], periodic[2])
+                gz = max(abs(gz) - 0.5 * length[2], 0.0)
+                if gxy2 + gz * gz >= reach2:
+                    continue
+                for j in range(j_lo, start[c + 1]):
                     dx = minimum_image(xi - positions[j, 0], box_len[0], periodic[0])
                     dy = minimum_image(yi - positions[j, 1], box_len[1], periodic[1])
                     dz = minimum_image(zi - positions[j, 2], box_len[2], periodic[2])
                     reach = ri + radii[j] + extra
                     if dx * dx + dy * dy + dz * dz < reach * reach:
-                        if fill:
+                        if found < capacity:
                             out[found] = j
                         found += 1
     return found
 
 
 @njit(cache=True, parallel=True)
-def build_half_list(positions, radii, keys, start, count, periodic, box_len, extra):
-    """Half Verlet list in CSR form: (row_start (N+1,), neighbours (P,) int32).
+def build_half_list(positions, radii, keys, start, origin, length, count, periodic, box_len, extra):
+    """Half Verlet list in CSR form: (row_start (N+1,), neighbours (P,) int32), each row in
+    ascending order of j.
 
-    Particles must be sorted by ``keys``; ``extra`` = interaction range + skin (m).
+    Particles must be sorted by ``keys`` (``cell_keys`` of the grid ``origin``, ``length``,
+    ``count``; any cell length works); ``extra`` = interaction range + skin (m). One scan
+    writes the rows of up to ROW_CAPACITY entries; longer rows are scanned again.
     """
     n = positions.shape[0]
+    r_max = radii.max() if n else 0.0
     counts = np.zeros(n + 1, dtype=np.int64)
-    dummy = np.empty(0, dtype=np.int32)
+    rows = np.empty((n, ROW_CAPACITY), dtype=np.int32)
     for i in prange(n):
-        counts[i + 1] = _scan_neighbours(i, positions, radii, keys, start, count, periodic, box_len,
-                                         extra, dummy, False)
+        counts[i + 1] = _scan_neighbours(i, positions, radii, start, origin, length, count, periodic, box_len,
+                                         extra, r_max, rows[i], ROW_CAPACITY)
     row_start = np.cumsum(counts)
     neighbours = np.empty(row_start[n], dtype=np.int32)
     for i in prange(n):
-        _scan_neighbours(i, positions, radii, keys, start, count, periodic, box_len, extra,
-                         neighbours[row_start[i]:row_start[i + 1]], True)
+        lo = row_start[i]
+        m = row_start[i + 1] - lo
+        if m > ROW_CAPACITY:
+            _scan_neighbours(i, positions, radii, start, origin, length, count, periodic, box_len, extra, r_max,
+                             neighbours[lo:lo + m], m)
+        else:
+            for q in range(m):
+                neighbours[lo + q] = rows[i, q]
+        # ascending j (insertion sort; rows are short): the order is then a function of the
+        # particle order alone, not of the cell size
+        for q in range(lo + 1, lo + m):
+            v = neighbours[q]
+            w = q
+            while w > lo and neighbours[w - 1] > v:
+                neighbours[w] = neighbours[w - 1]
+                w -= 1
+            neighbours[w] = v
     return row_start, neighbours
 
 

@@ -60,6 +60,9 @@ PARTICLES_PER_THREAD = 2000
 #: default Verlet skin in mean diameters (2.3 um for the default PSD): a thinner skin means
 #: fewer listed pairs (8 % faster on a settled bed than 0.1) but more frequent rebuilds
 DEFAULT_SKIN_PER_DIAMETER = 0.06
+#: cell length of the neighbour search as a fraction of the largest pair's reach (2 R_max +
+#: interaction range + skin); each particle scans the cells within its own reach
+CELL_FRACTION = 1.0
 #: default overlap guard: stop when an overlap exceeds this fraction of the smaller radius
 #: (beyond the pair's adhesive equilibrium). 0.05 stopped the quick preset at gamma = 0.5 as the
 #: blade pushed the cohesive heap: with the SPEC's soft E = 2.3 MPa, a load of 1 uN on a 12 um
@@ -420,7 +423,11 @@ class Simulation:
 
     def _rebuild(self, sort: bool) -> None:
         """Remove escaped particles, sort by cell, rebuild the Verlet list, carry history over."""
-        self._invalidate_list()
+        previous = None
+        if self._list is not None:  # carried over directly below (no export / import by keys)
+            lst = self._list
+            previous = (lst.row_start, lst.neighbours, self._p.ids, lst.spring, lst.flags, lst.radius_jkr)
+            self._list = None
         p = self._p
         below = p.positions < self._removal_lo
         above = p.positions > self._removal_hi
@@ -449,7 +456,7 @@ class Simulation:
         if sort:
             p.reference = p.positions.copy()
         origin, length, count = neighbours.cell_grid(p.reference, self._box.lo, self._box.hi, self._box.periodic,
-                                                     cell_min)
+                                                     CELL_FRACTION * cell_min)
         keys = neighbours.cell_keys(p.reference, origin, length, count)
         if sort or np.any(np.diff(keys) < 0):
             order = np.argsort(keys, kind="stable")
@@ -457,9 +464,11 @@ class Simulation:
             keys = keys[order]
         self._p = p
         start = neighbours.cell_starts(keys, int(count.prod()))
-        row_start, nbr = neighbours.build_half_list(p.reference, p.radii, keys, start, count, self._box.periodic,
-                                                    box_len, reach + self._skin)
-        if self._pending_history is not None:
+        row_start, nbr = neighbours.build_half_list(p.reference, p.radii, keys, start, origin, length, count,
+                                                    self._box.periodic, box_len, reach + self._skin)
+        if previous is not None:
+            spring, flags, radius_jkr = history.carry_over(*previous, row_start, nbr, p.ids)
+        elif self._pending_history is not None:
             spring, flags, radius_jkr = history.import_entries(row_start, nbr, p.ids, *self._pending_history)
         else:
             rows = spring_rows(self._material)
