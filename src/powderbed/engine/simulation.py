@@ -61,7 +61,9 @@ PARTICLES_PER_THREAD = 2000
 #: fewer listed pairs (8 % faster on a settled bed than 0.1) but more frequent rebuilds
 DEFAULT_SKIN_PER_DIAMETER = 0.06
 #: cell length of the neighbour search as a fraction of the largest pair's reach (2 R_max +
-#: interaction range + skin); each particle scans the cells within its own reach
+#: interaction range + skin); each particle scans the cells within its own reach. Smaller cells
+#: scan fewer candidates but cost more per cell: on the 4739-particle reference slice the build
+#: took 1.9 / 2.6 / 3.5 ms at 1 / 0.5 / 0.34 (docs/engine.md)
 CELL_FRACTION = 1.0
 #: default overlap guard: stop when an overlap exceeds this fraction of the smaller radius
 #: (beyond the pair's adhesive equilibrium). 0.05 stopped the quick preset at gamma = 0.5 as the
