@@ -504,8 +504,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         "geometry.width_mm": 0.2,
         "powder.region_x_mm": [0.3, 0.8],
         "powder.solid_volume_mm3": 0.0375,
-        "phases.deposition_s": 0.03,
-        "phases.end_time_s": 0.3,
+        # the blade starts early: while the heap settles, powder runs off both ends of the short
+        # slice (deposition 0.01 / 0.03 / 0.1 s: phi_mean 0.40 / 0.32 / 0.13, docs/validation.md)
+        "phases.deposition_s": 0.01,
+        "phases.end_time_s": 0.28,
         "output.log_interval_s": 0.002,
     },
 }

@@ -8,7 +8,7 @@ import pytest
 
 from powderbed.config import preset
 from powderbed.materials import GRAVITY
-from powderbed.study.config import StudyConfigError, load_study, parse_study, plan_study
+from powderbed.study.config import StudyConfigError, load_study, parse_study, plan_study, snapshot_interval_s
 from powderbed.study.progress import StudyProgress
 from powderbed.study.runner import allocate_workers
 
@@ -37,7 +37,7 @@ def test_packaged_quick_study_is_the_readme_sweep():
     assert [layer.gamma_mJ_m2 for layer in plan.layers] == [0.0, 0.25, 0.5]
     assert len({layer.seed for layer in plan.layers}) == 1
     # the quick preset, with the study's coarse snapshots (end time / 15, no .vtu) for the layer-formation figures
-    snapshots = {"output.snapshot_interval_s": 0.02, "output.snapshot_vtk": False}
+    snapshots = {"output.snapshot_interval_s": snapshot_interval_s(preset("quick")), "output.snapshot_vtk": False}
     assert plan.base_scenario == preset("quick").with_updates(snapshots)
     # every layer is that with only gamma and seed changed
     for layer in plan.layers:
