@@ -89,7 +89,11 @@ def compare(reference: list[Path], candidates: dict[str, list[Path]]) -> list[di
                          if math.isfinite(v)]
                 cmean = statistics.fmean(cvals) if cvals else math.nan
                 record[name] = cmean
-                record[f"{name}_z"] = (cmean - mean) / scatter if scatter and math.isfinite(scatter) else math.nan
+                if scatter and math.isfinite(scatter):
+                    z = (cmean - mean) / scatter
+                else:  # no scatter (e.g. window_fill = 1 in every layer): within it only when equal
+                    z = 0.0 if cmean == mean else math.nan
+                record[f"{name}_z"] = z
             out.append(record)
     return out
 

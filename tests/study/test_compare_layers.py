@@ -1,0 +1,35 @@
+"""bench/compare_layers.py: candidate statistics in units of the reference's seed scatter (issue 18)."""
+
+import csv
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+from compare_layers import compare  # noqa: E402
+
+
+def _study(path: Path, rows: list[dict]) -> Path:
+    path.mkdir()
+    with (path / "layers.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
+def test_z_is_the_difference_in_seed_scatters_and_zero_scatter_counts_only_equal_values(tmp_path):
+    ref = [_study(tmp_path / "s1", [{"gamma_mJ_m2": 0.0, "phi_mean": 0.57, "window_fill": 1.0, "Sa": 14.0}]),
+           _study(tmp_path / "s2", [{"gamma_mJ_m2": 0.0, "phi_mean": 0.59, "window_fill": 1.0, "Sa": 14.0}])]
+    cand = _study(tmp_path / "c", [{"gamma_mJ_m2": 0.0, "phi_mean": 0.40, "window_fill": 1.0, "Sa": 15.0},
+                                   {"gamma_mJ_m2": 0.0, "phi_mean": 0.42, "window_fill": 1.0, "Sa": 15.0}])
+    records = {r["statistic"]: r for r in compare(ref, {"quick": [cand]})}
+    phi = records["phi_mean"]
+    assert phi["scatter_kind"] == "seeds"
+    assert phi["reference_mean"] == pytest.approx(0.58)
+    assert phi["scatter"] == pytest.approx(0.02 / math.sqrt(2))
+    assert phi["quick_z"] == pytest.approx((0.41 - 0.58) / (0.02 / math.sqrt(2)))
+    assert records["window_fill"]["quick_z"] == 0.0  # equal, no scatter: within
+    assert math.isnan(records["Sa"]["quick_z"])  # different, no scatter: outside
