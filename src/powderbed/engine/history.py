@@ -60,6 +60,18 @@ def export_active(row_start, neighbours, ids, spring, flags, radius_jkr):
     return id_lo[order], id_hi[order], s_out[order], f_out[order], a_out[order]
 
 
+@njit(cache=True, inline="always")
+def _copy_entry(spring, flags, radius_jkr, q, src_spring, src_flags, src_radius, k, sign):
+    """Entry k of the source history (spring (rows, K)) into entry q; the tangential spring (rows
+    0-2) times ``sign``, which is -1 when the other particle of the pair is now the row particle."""
+    for d in range(3):
+        spring[d, q] = sign * src_spring[d, k]
+    for d in range(3, spring.shape[0]):
+        spring[d, q] = src_spring[d, k]
+    flags[q] = src_flags[k]
+    radius_jkr[q] = src_radius[k]
+
+
 @njit(cache=True, parallel=True)
 def import_entries(row_start, neighbours, ids, id_lo, id_hi, spring_in, flags_in, radius_in):
     """History arrays (spring (rows, P), flags (P,), a (P,)) for a new list from exported
@@ -75,6 +87,7 @@ def import_entries(row_start, neighbours, ids, id_lo, id_hi, spring_in, flags_in
         return spring, flags, radius_jkr
     base = max(id_hi.max(), ids.max()) + 1
     keys = id_lo * base + id_hi
+    spring_rows_first = spring_in.T  # (rows, K), as the list's own arrays
     for i in prange(n):
         for p in range(row_start[i], row_start[i + 1]):
             a, b = ids[i], ids[neighbours[p]]
@@ -85,12 +98,7 @@ def import_entries(row_start, neighbours, ids, id_lo, id_hi, spring_in, flags_in
             key = a * base + b
             k = np.searchsorted(keys, key)
             if k < m and keys[k] == key:
-                for d in range(3):
-                    spring[d, p] = sign * spring_in[k, d]
-                for d in range(3, rows):
-                    spring[d, p] = spring_in[k, d]
-                flags[p] = flags_in[k]
-                radius_jkr[p] = radius_in[k]
+                _copy_entry(spring, flags, radius_jkr, p, spring_rows_first, flags_in, radius_in, k, sign)
     return spring, flags, radius_jkr
 
 
@@ -141,12 +149,7 @@ def carry_over(old_row_start, old_neighbours, old_ids, old_spring, old_flags, ol
                 else:
                     hi = mid
             if lo < row_start[a + 1] and neighbours[lo] == b:
-                for d in range(3):
-                    spring[d, lo] = sign * old_spring[d, p]
-                for d in range(3, rows):
-                    spring[d, lo] = old_spring[d, p]
-                flags[lo] = old_flags[p]
-                radius_jkr[lo] = old_radius_jkr[p]
+                _copy_entry(spring, flags, radius_jkr, lo, old_spring, old_flags, old_radius_jkr, p, sign)
     return spring, flags, radius_jkr
 
 
