@@ -505,7 +505,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "powder.region_x_mm": [0.3, 0.8],
         "powder.solid_volume_mm3": 0.0375,
         # the blade starts early: while the heap settles, powder runs off both ends of the short
-        # slice (deposition 0.01 / 0.03 / 0.1 s: phi_mean 0.40 / 0.32 / 0.13, docs/validation.md)
+        # slice (deposition 0.01 / 0.03 / 0.1 s: phi_mean 0.37 / 0.32 / 0.13, docs/validation.md)
         "phases.deposition_s": 0.01,
         "phases.end_time_s": 0.28,
         "output.log_interval_s": 0.002,
