@@ -42,7 +42,7 @@ def test_half_list_holds_every_pair_within_reach_once_at_any_cell_size(fraction,
     n = 1500
     cell = fraction * (2 * 39.5e-6 + extra)
     positions, radii, keys, start, origin, length, count = _sorted_system(rng, n, periodic, box, cell)
-    row_start, nbr = neighbours.build_half_list(positions, radii, keys, start, origin, length, count, periodic,
+    row_start, nbr = neighbours.build_half_list(positions, radii, start, origin, length, count, periodic,
                                                 box, extra)
     got = [(i, int(j)) for i in range(n) for j in nbr[row_start[i]:row_start[i + 1]]]
     assert len(got) == len(set(got))
@@ -64,7 +64,7 @@ def test_history_carried_over_equals_export_and_import_by_ids():
     cell = 0.5 * (2 * 39.5e-6 + extra)
     n = 800
     positions, radii, keys, start, origin, length, count = _sorted_system(rng, n, periodic, box, cell)
-    row_start, nbr = neighbours.build_half_list(positions, radii, keys, start, origin, length, count, periodic,
+    row_start, nbr = neighbours.build_half_list(positions, radii, start, origin, length, count, periodic,
                                                 box, extra)
     ids = rng.permutation(3 * n)[:n].astype(np.int64)
     p_total = nbr.size
@@ -80,7 +80,7 @@ def test_history_carried_over_equals_export_and_import_by_ids():
     order = np.argsort(keys2, kind="stable")
     pos2, radii2, ids2, keys2 = pos2[order], radii2[order], ids2[order], keys2[order]
     start2 = neighbours.cell_starts(keys2, int(count2.prod()))
-    row_start2, nbr2 = neighbours.build_half_list(pos2, radii2, keys2, start2, origin2, length2, count2, periodic,
+    row_start2, nbr2 = neighbours.build_half_list(pos2, radii2, start2, origin2, length2, count2, periodic,
                                                   box, extra)
     want = history.import_entries(row_start2, nbr2, ids2,
                                   *history.export_active(row_start, nbr, ids, spring, flags, radius_jkr))

@@ -119,11 +119,7 @@ def carry_over(old_row_start, old_neighbours, old_ids, old_spring, old_flags, ol
     flags = np.zeros(p_total, dtype=np.uint8)
     radius_jkr = np.zeros(p_total)
     n_old = old_row_start.shape[0] - 1
-    top = 0
-    for k in range(old_ids.shape[0]):
-        top = max(top, old_ids[k])
-    for k in range(ids.shape[0]):
-        top = max(top, ids[k])
+    top = max(old_ids.max() if old_ids.size else 0, ids.max() if ids.size else 0)
     where = np.full(top + 1, -1, dtype=np.int64)
     for k in prange(ids.shape[0]):
         where[ids[k]] = k

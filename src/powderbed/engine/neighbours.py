@@ -101,12 +101,25 @@ ROW_CAPACITY = 16
 
 
 @njit(cache=True, inline="always")
-def _cell_span(x, reach, origin, length, n_cells):
-    """Unwrapped cell indices [lo, hi] along one axis that a sphere of radius ``reach`` (m) about
-    ``x`` (m) touches."""
+def _cell_span(x, reach, origin, length, n_cells, periodic):
+    """Cell indices [lo, hi] along one axis within ``reach`` (m) of ``x`` (m), each cell once:
+    unwrapped on a periodic axis (a span covering the whole axis is cut to one period),
+    clamped to the grid on an open axis (the grid covers the particles there)."""
     lo = int(math.floor((x - reach - origin) / length))
     hi = int(math.floor((x + reach - origin) / length))
-    return lo, hi
+    if periodic:
+        if hi - lo + 1 > n_cells:
+            return 0, n_cells - 1
+        return lo, hi
+    return max(lo, 0), min(hi, n_cells - 1)
+
+
+@njit(cache=True, inline="always")
+def _wrapped(u, n_cells):
+    """Unwrapped cell index ``u`` (at most one period outside the grid) mapped into [0, n_cells)."""
+    if u < 0:
+        return u + n_cells
+    return u - n_cells if u >= n_cells else u
 
 
 @njit(cache=True)
@@ -115,9 +128,8 @@ def _scan_neighbours(i, positions, radii, start, origin, length, count, periodic
     """Half-list neighbours j > i of particle i, written to ``out`` while fewer than ``capacity``;
     returns their number.
 
-    The cells scanned are those within r_i + r_max + extra of particle i (unwrapped indices,
-    each cell once on a periodic axis), and a cell is skipped when its box lies farther than
-    that: small particles scan far fewer candidates than with cells of the largest pair's reach.
+    The cells scanned are those within r_i + r_max + extra of particle i (``_cell_span``), and
+    a cell is skipped when its box lies farther than that or all its particles precede i.
     """
     xi = positions[i, 0]
     yi = positions[i, 1]
@@ -125,31 +137,13 @@ def _scan_neighbours(i, positions, radii, start, origin, length, count, periodic
     ri = radii[i]
     reach_i = ri + r_max + extra
     reach2 = reach_i * reach_i
-    x_lo, x_hi = _cell_span(xi, reach_i, origin[0], length[0], count[0])
-    y_lo, y_hi = _cell_span(yi, reach_i, origin[1], length[1], count[1])
-    z_lo, z_hi = _cell_span(zi, reach_i, origin[2], length[2], count[2])
-    # each cell once: a periodic span covering the whole axis is cut to one period; an open
-    # axis is clamped to the grid (the grid covers the particles there)
-    if periodic[0]:
-        if x_hi - x_lo + 1 > count[0]:
-            x_lo, x_hi = 0, count[0] - 1
-    else:
-        x_lo, x_hi = max(x_lo, 0), min(x_hi, count[0] - 1)
-    if periodic[1]:
-        if y_hi - y_lo + 1 > count[1]:
-            y_lo, y_hi = 0, count[1] - 1
-    else:
-        y_lo, y_hi = max(y_lo, 0), min(y_hi, count[1] - 1)
-    if periodic[2]:
-        if z_hi - z_lo + 1 > count[2]:
-            z_lo, z_hi = 0, count[2] - 1
-    else:
-        z_lo, z_hi = max(z_lo, 0), min(z_hi, count[2] - 1)
+    x_lo, x_hi = _cell_span(xi, reach_i, origin[0], length[0], count[0], periodic[0])
+    y_lo, y_hi = _cell_span(yi, reach_i, origin[1], length[1], count[1], periodic[1])
+    z_lo, z_hi = _cell_span(zi, reach_i, origin[2], length[2], count[2], periodic[2])
     found = 0
     nyz = count[1] * count[2]
     for ux in range(x_lo, x_hi + 1):
-        x = ux if ux >= 0 else ux + count[0]
-        x = x if x < count[0] else x - count[0]
+        x = _wrapped(ux, count[0])
         # particles are sorted by cell, x slowest: a slab (column) whose particles all precede
         # i holds no j > i
         if start[(x + 1) * nyz] <= i + 1:
@@ -161,8 +155,7 @@ def _scan_neighbours(i, positions, radii, start, origin, length, count, periodic
         if gx2 >= reach2:
             continue
         for uy in range(y_lo, y_hi + 1):
-            y = uy if uy >= 0 else uy + count[1]
-            y = y if y < count[1] else y - count[1]
+            y = _wrapped(uy, count[1])
             column = (x * count[1] + y) * count[2]
             if start[column + count[2]] <= i + 1:
                 continue
@@ -172,8 +165,7 @@ def _scan_neighbours(i, positions, radii, start, origin, length, count, periodic
             if gxy2 >= reach2:
                 continue
             for uz in range(z_lo, z_hi + 1):
-                z = uz if uz >= 0 else uz + count[2]
-                z = z if z < count[2] else z - count[2]
+                z = _wrapped(uz, count[2])
                 c = column + z
                 j_lo = max(start[c], i + 1)
                 if j_lo >= start[c + 1]:
@@ -195,12 +187,12 @@ def _scan_neighbours(i, positions, radii, start, origin, length, count, periodic
 
 
 @njit(cache=True, parallel=True)
-def build_half_list(positions, radii, keys, start, origin, length, count, periodic, box_len, extra):
+def build_half_list(positions, radii, start, origin, length, count, periodic, box_len, extra):
     """Half Verlet list in CSR form: (row_start (N+1,), neighbours (P,) int32), each row in
     ascending order of j.
 
-    Particles must be sorted by ``keys`` (``cell_keys`` of the grid ``origin``, ``length``,
-    ``count``; any cell length works); ``extra`` = interaction range + skin (m). One scan
+    Particles must be sorted by their ``cell_keys`` on the grid ``origin``, ``length``,
+    ``count`` (any cell length works), ``start`` the grid's ``cell_starts``; ``extra`` = interaction range + skin (m). One scan
     writes the rows of up to ROW_CAPACITY entries; longer rows are scanned again.
     """
     n = positions.shape[0]

@@ -466,7 +466,7 @@ class Simulation:
             keys = keys[order]
         self._p = p
         start = neighbours.cell_starts(keys, int(count.prod()))
-        row_start, nbr = neighbours.build_half_list(p.reference, p.radii, keys, start, origin, length, count,
+        row_start, nbr = neighbours.build_half_list(p.reference, p.radii, start, origin, length, count,
                                                     self._box.periodic, box_len, reach + self._skin)
         if previous is not None:
             spring, flags, radius_jkr = history.carry_over(*previous, row_start, nbr, p.ids)
