@@ -104,6 +104,9 @@ def test_outputs_record_parameters_and_throughput(tiny_run):
     assert json.loads((run_dir / "summary.json").read_text()) == summary
     assert summary["dt_over_rayleigh_time"] == pytest.approx(0.2)
     assert summary["particle_steps_per_s"] > 0 and summary["steps"] == round(0.035 / summary["dt_s"])
+    # the software it was made with: the same at start and finish, so no provenance_at_finish
+    assert summary["provenance"] == frame.metadata["provenance"] and "provenance_at_finish" not in summary
+    assert summary["provenance"]["libraries"]["numba"] and summary["provenance"]["cpu_count"] >= 1
 
 
 def test_mass_balance_of_every_log_row_and_the_summary_adds_up_to_the_powder_generated(tiny_run):

@@ -26,6 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from powderbed import __version__
+from powderbed.provenance import provenance
 from powderbed.atomic import write_bytes, write_text
 from powderbed.analysis.anisotropy import anisotropy, distribution_statistics, histogram_pdf
 from powderbed.analysis.density import solid_volume_in_box
@@ -393,6 +394,7 @@ def write_layer_analysis(res: LayerAnalysis, out_dir: str | os.PathLike, figures
     written: dict[str, Path] = {}
     document = {
         "powderbed_version": __version__,
+        "provenance": provenance(),
         "analysis": "SPEC 4 layer analysis",
         "options": res.options.model_dump(),
         "units": METRIC_UNITS,

@@ -39,6 +39,7 @@ import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from powderbed import __version__
+from powderbed.provenance import provenance
 from powderbed.atomic import write_bytes
 from powderbed.config import (ConfigError, Interval, MaterialConfig, NumericsConfig, PSDConfig, _emit_section,
                               _KeyError, _Section, apply_dotted_updates)
@@ -341,9 +342,11 @@ def build_simulation(cfg: ReposeConfig, rng: np.random.Generator):
 
 
 def run_metadata(cfg: ReposeConfig, radii: np.ndarray) -> dict:
-    """Provenance stored with every output: scenario, parameters, seed, version, PSD sample."""
+    """Provenance stored with every output: scenario, parameters, seed, version, PSD sample, and the
+    source commit, library versions and machine (``provenance.provenance``)."""
     return {"powderbed_version": __version__, "scenario": "repose", "seed": cfg.seed,
-            "parameters": cfg.parameters(), "config": cfg.to_dict(), "psd_sample": summarize(2.0 * radii).to_dict()}
+            "parameters": cfg.parameters(), "config": cfg.to_dict(), "psd_sample": summarize(2.0 * radii).to_dict(),
+            "provenance": provenance()}
 
 
 def _speeds(sim) -> tuple[float, np.ndarray]:

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from powderbed.atomic import disk_errors, remove_stale_temporaries, write_json, write_text
+from powderbed.provenance import provenance
 
 if TYPE_CHECKING:
     from powderbed.config import ScenarioConfig
@@ -303,6 +304,18 @@ class RunDir:
 
 
 
+def _provenance_entries(metadata: dict) -> dict[str, Any]:
+    """``provenance``: the software and machine the run started with (None for a run started before
+    powderbed recorded it); ``provenance_at_finish`` as well when a resumed run finished with another
+    commit, a changed checkout or other library versions."""
+    started = metadata.get("provenance")
+    now = provenance()
+    entries: dict[str, Any] = {"provenance": started}
+    if started != now:
+        entries["provenance_at_finish"] = now
+    return entries
+
+
 def run_summary(cfg: ScenarioConfig, metadata: dict, *, n_particles: int, removed: int, steps: int, dt: float,
                 wall_s: float, particle_steps: float, blade_x_m: float, threads: int,
                 files: dict[str, str] | None = None, **extra: Any) -> dict[str, Any]:
@@ -330,6 +343,7 @@ def run_summary(cfg: ScenarioConfig, metadata: dict, *, n_particles: int, remove
         "threads": threads,
         **{k: metadata[k] for k in ("seed", "bond_number", "bond_reference_diameter_um", "bond_reference",
                                     "powderbed_version", "psd_sample")},
+        **_provenance_entries(metadata),
         **extra,
         "files": {"config": CONFIG, "final": FINAL, "log": LOG,
                   **({"final_vtk": FINAL_VTK} if cfg.output.vtk else {}), **(files or {})},

@@ -31,6 +31,7 @@ import numpy as np
 
 from powderbed import __version__
 from powderbed.config import ScenarioConfig
+from powderbed.provenance import provenance
 from powderbed.psd import sample_solid_volume, summarize
 from powderbed.scenarios.checkpoint import read_checkpoint, write_checkpoint
 from powderbed.scenarios.generation import place_without_overlap
@@ -198,7 +199,8 @@ class _InterruptFlag:
 
 
 def run_metadata(cfg: ScenarioConfig, radii: np.ndarray | None = None) -> dict:
-    """Provenance stored with every output: parameters, seed, version, Bond number with its d_ref."""
+    """Provenance stored with every output: parameters, seed, version, Bond number with its d_ref, and
+    the source commit, library versions and machine (``provenance.provenance``) at the run's start."""
     d_ref = cfg.powder.psd.bond_reference_diameter()
     bo = cfg.bond_number(reference_diameter_m=d_ref)
     meta = {
@@ -210,6 +212,7 @@ def run_metadata(cfg: ScenarioConfig, radii: np.ndarray | None = None) -> dict:
         "bond_reference_diameter_um": d_ref * 1e6,
         "bond_reference": cfg.powder.psd.bond_reference,
         "gap_um": cfg.geometry.gap_um,
+        "provenance": provenance(),
     }
     if radii is not None:
         meta["psd_sample"] = summarize(2.0 * radii).to_dict()

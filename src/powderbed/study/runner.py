@@ -32,6 +32,7 @@ from rich.console import Console
 from rich.live import Live
 
 from powderbed import __version__
+from powderbed.provenance import provenance
 from powderbed.atomic import write_text
 from powderbed.errors import interrupt_exit_code
 from powderbed.scenarios.rundir import checkpoint_files
@@ -254,6 +255,7 @@ def write_study_record(plan: StudyPlan, study_dir: Path, ranks: int | None = Non
     data = {
         "title": plan.study.title,
         "powderbed_version": __version__,
+        "provenance": provenance(),
         "reference_diameter_um": plan.reference_diameter_m * 1e6,
         "density_kg_m3": plan.density_kg_m3,
         "analysis_options": options_dict(plan.analysis_options),

@@ -1,0 +1,69 @@
+"""Software and machine an output was made with, stored beside its parameters and seed.
+
+``provenance()`` gives powderbed's version and, when powderbed runs from a git checkout (an
+editable install, as the README sets up), the commit and whether the checkout had uncommitted
+changes; the versions of Python and of the libraries that compute results (NumPy, SciPy, numba,
+h5py); and the host's platform, CPU model and core count.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import platform
+import subprocess
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+from powderbed import __version__
+
+#: libraries whose version can change a number in a result
+LIBRARIES = ("numpy", "scipy", "numba", "llvmlite", "h5py")
+#: seconds a git query may take before the commit is recorded as unknown
+GIT_TIMEOUT_S = 5.0
+
+
+def _git(*args: str) -> str | None:
+    """Output of ``git args`` run in powderbed's source folder, or None outside a checkout / without git."""
+    try:
+        done = subprocess.run(["git", *args], cwd=Path(__file__).resolve().parent, capture_output=True, text=True,
+                              timeout=GIT_TIMEOUT_S, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+def source_commit() -> dict:
+    """``{"commit": sha or None, "dirty": bool or None}`` of the checkout powderbed is imported from."""
+    commit = _git("rev-parse", "HEAD")
+    if commit is None:
+        return {"commit": None, "dirty": None}
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return {"commit": commit, "dirty": None if status is None else bool(status)}
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+@functools.lru_cache(maxsize=1)
+def _static() -> dict:
+    libraries = {}
+    for name in LIBRARIES:
+        try:
+            libraries[name] = version(name)
+        except PackageNotFoundError:
+            libraries[name] = None
+    return {"python": platform.python_version(), "libraries": libraries, "platform": platform.platform(),
+            "cpu": _cpu_model(), "cpu_count": os.cpu_count()}
+
+
+def provenance() -> dict:
+    """Version, source commit (with a dirty flag), library versions and machine of this process."""
+    return {"powderbed_version": __version__, **source_commit(), **_static()}
