@@ -499,6 +499,13 @@ def config_from_dict(data: dict, source: str = "config") -> ScenarioConfig:
 #: dotted-key overrides of the defaults (the defaults are the SPEC.md 3 reference setup)
 PRESETS: dict[str, dict[str, Any]] = {
     "reference": {},
+    # the reference slice at a quarter of its width (same powder per area, about 4700 particles): a
+    # layer takes 1-1.6 h on one core, so the 14 layers of a full cohesion study run overnight on
+    # 2 cores; its width convergence against W = 0.5 mm is in docs/validation.md
+    "medium": {
+        "geometry.width_mm": 0.25,
+        "powder.solid_volume_mm3": 0.1875,
+    },
     "quick": {
         "geometry.length_mm": 2.0,
         "geometry.width_mm": 0.2,
@@ -514,7 +521,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 def preset(name: str) -> ScenarioConfig:
-    """The named preset: ``reference`` (SPEC.md 3 as is) or ``quick`` (same physics and phases, small)."""
+    """The named preset: ``reference`` (SPEC.md 3 as is), ``medium`` (the reference at W = 0.25 mm) or
+    ``quick`` (same physics and phases, small)."""
     if name not in PRESETS:
         raise ConfigError(f"unknown preset '{name}'; available presets: {', '.join(PRESETS)}")
     return ScenarioConfig().with_updates(PRESETS[name])

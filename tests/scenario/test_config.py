@@ -37,7 +37,16 @@ def test_quick_preset_keeps_physics_and_phase_sequence():
     assert solid_height(quick) == pytest.approx(solid_height(ref))
 
 
-@pytest.mark.parametrize("name", ["quick", "reference"])
+def test_medium_preset_is_the_reference_at_a_quarter_of_the_width_with_the_same_powder_per_area():
+    medium, ref = preset("medium"), preset("reference")
+    assert medium.geometry.width_mm == 0.25
+    assert medium.powder.solid_volume_mm3 / medium.geometry.width_mm == ref.powder.solid_volume_mm3 / ref.geometry.width_mm
+    # nothing else differs: physics, length, heap position, phases, time step, output
+    same = medium.with_updates({"geometry.width_mm": 1.0, "powder.solid_volume_mm3": 0.75})
+    assert same == ref
+
+
+@pytest.mark.parametrize("name", ["quick", "medium", "reference"])
 def test_commented_toml_reads_back_identically(name, tmp_path):
     cfg = preset(name)
     text = cfg.to_toml()
