@@ -75,6 +75,17 @@ def test_repetitions_give_consecutive_seeds_for_every_value():
     assert len({layer.simulation_hash for layer in plan.layers}) == 6
 
 
+def test_more_seeds_run_only_at_the_values_named():
+    plan = _plan(QUICK_SWEEP + "seeds = [1]\nmore_seeds = { at = [0.0, 0.5], seeds = [2, 3] }\n")
+    assert [(layer.gamma_mJ_m2, layer.seed) for layer in plan.layers] == [
+        (0.0, 1), (0.0, 2), (0.0, 3), (0.25, 1), (0.5, 1), (0.5, 2), (0.5, 3)]
+    assert len({layer.name for layer in plan.layers}) == 7
+    # with Bond numbers, `at` is in Bo
+    bonds = _plan("[base]\npreset = \"quick\"\n[sweep]\nbond_numbers = [0.0, 100.0]\n"
+                  "more_seeds = { at = [100.0], seeds = [5] }\n")
+    assert [(round(layer.bond_number), layer.seed) for layer in bonds.layers] == [(0, 1), (100, 1), (100, 5)]
+
+
 def test_default_analysis_follows_the_scenario():
     quick = _plan(QUICK_SWEEP)
     length = quick.base_scenario.geometry.length_mm
@@ -116,6 +127,11 @@ def test_base_config_path_is_relative_to_the_study_file(tmp_path):
     ('[base]\nconfig = "missing.toml"\n[sweep]\nsurface_energy_mJ_m2 = [0.1]\n', "base.config"),
     (QUICK_SWEEP + '[base.overrides]\n"geometry.gap_um" = -5.0\n', "base.overrides"),
     ("[base\n", "not valid TOML"),
+    (QUICK_SWEEP + "more_seeds = { at = [0.3], seeds = [2] }\n", "sweep.more_seeds.at lists [0.3]"),
+    (QUICK_SWEEP + "seeds = [1, 2]\nmore_seeds = { at = [0.5], seeds = [2] }\n", "more_seeds.seeds repeats [2]"),
+    (QUICK_SWEEP + "more_seeds = { at = [0.5], seeds = [1] }\n", "more_seeds.seeds repeats [1]"),
+    (QUICK_SWEEP + "more_seeds = { at = [], seeds = [2] }\n", "sweep.more_seeds needs a non-empty 'at'"),
+    (QUICK_SWEEP + "more_seeds = { at = [0.5] }\n", "sweep.more_seeds.seeds"),
 ])
 def test_bad_study_files_name_the_key(text, named):
     message = _error(text)

@@ -12,6 +12,7 @@ every value, the layer-analysis options and how many layers run at once::
     [sweep]
     surface_energy_mJ_m2 = [0.0, 0.25, 0.5]   # or: bond_numbers = [0, 136, 272]
     seeds = [1]                               # or: repetitions = 3
+    more_seeds = { at = [0.0, 0.5], seeds = [2] }  # optional: further seeds at some values
     # reference_diameter_um = 39.1            # d_ref of Bo; default: the PSD's number-mean
     [sweep.keys]                              # optional: other scenario keys swept too
     "material.rolling_friction" = [0.0, 0.1]  # grid: gamma x each key's values x seeds
@@ -129,6 +130,14 @@ def _same_value(a: Any, b: Any) -> bool:
         and not isinstance(b, bool) and a == b)
 
 
+class MoreSeeds(_Strict):
+    """Further seeds at some of the sweep's values: the seed-to-seed scatter where it matters, without
+    repeating every value."""
+
+    at: list[float] = Field(description="values of the sweep (its unit: gamma in mJ/m^2 or Bo) that get more seeds")
+    seeds: list[int] = Field(description="the further seeds run at those values")
+
+
 class Sweep(_Strict):
     """The cohesion values, other swept scenario keys, and the seeds repeated at each grid point."""
 
@@ -137,6 +146,7 @@ class Sweep(_Strict):
     seeds: list[int] | None = Field(None, description="seeds run at every value")
     repetitions: int | None = Field(None, description="number of seeds per value: base seed, base seed + 1, ...")
     reference_diameter_um: float | None = Field(None, description="d_ref of Bo (um); default PSD number-mean")
+    more_seeds: MoreSeeds | None = Field(None, description="further seeds at some of the values")
     keys: dict[str, list[Any]] = Field(default_factory=dict,
                                        description="other dotted scenario keys -> the values swept at every gamma")
 
@@ -167,7 +177,26 @@ class Sweep(_Strict):
         ):
             raise ValueError(f"sweep.reference_diameter_um must be > 0 (um), got {self.reference_diameter_um}")
         self._check_keys()
+        self._check_more_seeds(key, values)
         return self
+
+    def _check_more_seeds(self, key: str, values: list[float]) -> None:
+        """``more_seeds.at`` lists values of the sweep; its seeds are new ones."""
+        more = self.more_seeds
+        if more is None:
+            return
+        if not more.at or not more.seeds:
+            raise ValueError("sweep.more_seeds needs a non-empty 'at' (values of sweep."
+                             f"{key}) and a non-empty 'seeds', e.g. at = [{values[0]}], seeds = [2]")
+        missing = [v for v in more.at if not any(math.isclose(v, w, rel_tol=1e-9, abs_tol=1e-12) for w in values)]
+        if missing:
+            raise ValueError(f"sweep.more_seeds.at lists {missing}, which sweep.{key} does not hold ({values}): "
+                             "give values of the sweep")
+        if len(set(more.seeds)) != len(more.seeds) or min(more.seeds) < 0:
+            raise ValueError(f"sweep.more_seeds.seeds must be distinct integers >= 0, got {more.seeds}")
+        if self.seeds is not None and set(more.seeds) & set(self.seeds):
+            raise ValueError(f"sweep.more_seeds.seeds repeats {sorted(set(more.seeds) & set(self.seeds))} of "
+                             "sweep.seeds, which run at every value already: give other seeds")
 
     def _check_keys(self) -> None:
         """Swept keys: real scenario keys the sweep does not set already, each with distinct values."""
@@ -461,12 +490,19 @@ def plan_study(study: StudyConfig, source_text: str, source: str, base_dir: Path
         seeds = list(sweep.seeds)
     else:
         seeds = [base.seed + k for k in range(sweep.repetitions or 1)]
+    more = sweep.more_seeds
+    if more is not None and set(more.seeds) & set(seeds):
+        raise StudyConfigError(f"{source}: sweep.more_seeds.seeds repeats {sorted(set(more.seeds) & set(seeds))} "
+                               f"of the seeds run at every value ({seeds}): give other seeds")
+    given = sweep.surface_energy_mJ_m2 if sweep.surface_energy_mJ_m2 is not None else sweep.bond_numbers
+    more_at = {g for g, v in zip(gammas, given)
+               if more is not None and any(math.isclose(v, w, rel_tol=1e-9, abs_tol=1e-12) for w in more.at)}
 
     combinations = [dict(zip(swept_keys, values)) for values in itertools.product(*swept_keys.values())]
     layers = []
     for gamma in sorted(gammas):
         for swept in combinations:
-            for seed in seeds:
+            for seed in seeds + (list(more.seeds) if gamma in more_at else []):
                 point = f"gamma = {gamma} mJ/m^2, " + (f"{_assignment(swept)}, " if swept else "") + f"seed {seed}"
                 try:
                     scenario = base.with_updates({**swept, "material.surface_energy_mJ_m2": gamma, "seed": seed})
