@@ -184,3 +184,14 @@ def test_study_command_needs_exactly_one_of_a_file_or_quick(tmp_path):
     missing = CliRunner().invoke(main, ["study", str(tmp_path / "nope.toml"), "-o", str(tmp_path / "out")])
     assert missing.exit_code == 2 and "does not exist" in missing.output  # a bad input, as for simulate
     assert not (tmp_path / "out").exists()  # nothing was written
+
+
+def test_the_worked_example_study_file_plans_the_whole_sweep_with_seed_scatter():
+    from pathlib import Path
+    study = Path(__file__).resolve().parents[2] / "examples" / "medium_study" / "study.toml"
+    plan = load_study(study)
+    assert plan.base_scenario.geometry.width_mm == 0.25 and plan.base_scenario.geometry.length_mm == 10.0
+    gammas = sorted({layer.gamma_mJ_m2 for layer in plan.layers})
+    assert gammas == pytest.approx([0.05 * k for k in range(11)])
+    two_seeds = sorted(g for g in gammas if sum(layer.gamma_mJ_m2 == g for layer in plan.layers) == 2)
+    assert two_seeds == pytest.approx([0.0, 0.25, 0.5]) and len(plan.layers) == 14
