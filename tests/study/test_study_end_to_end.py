@@ -227,6 +227,46 @@ def test_report_command_rerenders_from_stored_results_only(study, tmp_path):
     assert {p: p.stat().st_mtime_ns for p in copy.glob("layers/*/final.h5")} == finals
 
 
+def test_exported_results_hold_no_particle_file_and_rerender_the_same_tables(study, tmp_path):
+    example = tmp_path / "example"
+    example.mkdir()
+    (example / "README.md").write_text("kept\n")
+    result = CliRunner().invoke(main, ["report", str(study["out"]), "--export", str(example)])
+    assert result.exit_code == 0, result.output
+    assert (example / "README.md").read_text() == "kept\n"
+    files = [p for p in example.rglob("*") if p.is_file()]
+    assert not [p for p in files if p.suffix in (".h5", ".vtu", ".pvd") or "snapshots" in p.parts]
+    assert (example / "layers.csv").read_text() == (study["out"] / "layers.csv").read_text()
+    assert (example / "strips.csv").read_text() == (study["out"] / "strips.csv").read_text()
+    # re-rendered from the exported folder alone: the same tables, every figure, the report
+    for name in ("layers.csv", "strips.csv", "report.html"):
+        (example / name).unlink()
+    shutil.rmtree(example / "figures")
+    result = CliRunner().invoke(main, ["report", str(example)])
+    assert result.exit_code == 0, result.output
+    assert (example / "layers.csv").read_text() == (study["out"] / "layers.csv").read_text()
+    assert sorted(p.stem for p in (example / "figures").glob("*.png")) == sorted(name for name, *_ in FIGURES)
+    assert (example / "report.html").stat().st_size > 10_000
+
+
+def test_exported_height_map_is_the_block_mean_of_the_full_one(tmp_path):
+    from powderbed.study.export import reduced_height_map
+    z = np.arange(7 * 5, dtype=np.float32).reshape(7, 5)
+    z[0, 0] = np.nan  # an empty grid point
+    np.savez(tmp_path / "full.npz", z_m=z, x0_m=0.0, y0_m=0.0, dx_m=1e-6, dy_m=1e-6)
+    assert reduced_height_map(tmp_path / "full.npz", tmp_path / "small.npz", max_points=6) == 2
+    with np.load(tmp_path / "small.npz") as data:
+        assert data["z_m"].shape == (3, 2) and float(data["dx_m"]) == 2e-6 and int(data["reduced_by"]) == 2
+        assert data["z_m"][0, 0] == pytest.approx(np.mean([1.0, 5.0, 6.0]))  # the NaN left out
+        assert data["z_m"][2, 1] == pytest.approx(np.mean([22.0, 23.0, 27.0, 28.0]))
+    assert reduced_height_map(tmp_path / "full.npz", tmp_path / "same.npz", max_points=35) == 1
+
+
+def test_export_onto_the_study_itself_is_refused(study):
+    result = CliRunner().invoke(main, ["report", str(study["out"]), "--export", str(study["out"])])
+    assert result.exit_code != 0 and "is the study folder itself" in result.output
+
+
 def test_report_of_a_directory_without_a_study_is_one_clear_error(tmp_path):
     result = CliRunner().invoke(main, ["report", str(tmp_path)])
     assert result.exit_code == 2
