@@ -158,7 +158,7 @@ def _contact_commands(plan: SpreadingPlan, cohesion: bool) -> list[str]:
     lines += wall_fix_commands(m, classes, "substrate", "wall/gran", "zplane 0.0 NULL", floor_cohesive)
     lines += wall_fix_commands(m, classes, "blade_wall", "wall/gran/region", "region blade", blade_cohesive)
     lines += wall_vdw_commands(m, floor_cohesive, ("blade_front", plan.blade_thickness, plan.gap)
-                               if blade_cohesive else None)
+                               if blade_cohesive else None, max_radius=0.5 * plan.max_diameter)
     return lines
 
 
@@ -166,9 +166,12 @@ def _uncontact_commands(plan: SpreadingPlan, cohesion: bool) -> list[str]:
     """`unfix` of what `_contact_commands(plan, cohesion)` defined, before it is redefined."""
     cohesive = cohesion and plan.cohesive
     ids = wall_fix_ids(plan.classes, "substrate") + wall_fix_ids(plan.classes, "blade_wall")
-    ids += ["vdw_floor"] if cohesive and plan.substrate_cohesion else []
-    ids += ["vdw_blade"] if cohesive and plan.blade_cohesion else []
-    return [f"unfix {fix}" for fix in ids]
+    walls = [wall for wall, on in (("floor", plan.substrate_cohesion), ("blade", plan.blade_cohesion))
+             if cohesive and on]
+    ids += [f"vdw_{wall}" for wall in walls]
+    # the van der Waals fixes' dynamic groups and their zones (wall_vdw_commands), defined again with the model
+    return ([f"unfix {fix}" for fix in ids] + [f"group vdw_{wall}_near delete" for wall in walls]
+            + [f"region vdw_{wall}_zone delete" for wall in walls])
 
 
 def build_deck(plan: SpreadingPlan, restart_file: str | None = None, restart_step: int = 0,

@@ -323,13 +323,19 @@ def wall_fix_ids(classes: RadiusClasses, fix_id: str) -> list[str]:
     return [f"{fix_id}_{g}" for g in range(1, len(classes.wall_groups) + 1)]
 
 
-def wall_vdw_commands(material: Material, floor: bool, blade: tuple[str, float, float] | None) -> list[str]:
+def wall_vdw_commands(material: Material, floor: bool, blade: tuple[str, float, float] | None,
+                      max_radius: float | None = None) -> list[str]:
     """SPEC 2.4 at the walls as `fix addforce` with atom-style variables of radius and position (SI).
 
     floor: the plane z = 0 (gap z - R). blade: (variable name of the front face x, thickness,
     bottom edge height H) of the plate x_front - t <= x <= x_front, z >= H; the gap is the
     distance to the closest point of that cross-section minus R, the force points to it.
     Force magnitude A_H R/(6 (max(s,0) + D_min)^2) for gap s <= D_max (R* = R at a wall).
+
+    With ``max_radius`` (m; the largest particle's radius) each fix acts on a dynamic group, the
+    particles whose centres lie within max_radius + D_max of the wall (a region, checked every
+    step), so that LAMMPS evaluates the variables only for them: on the 4739-particle bonded heap
+    of the W = 0.25 mm reference slice the variables over every atom took 40 % of the step.
     """
     a6 = material.hamaker_constant / 6.0
     d_min, d_max = material.vdw_min_distance, material.vdw_max_distance
@@ -337,13 +343,27 @@ def wall_vdw_commands(material: Material, floor: bool, blade: tuple[str, float, 
     def magnitude(gap: str) -> str:
         return f"{a6:.10g}*radius/((({gap})>0)*({gap})+{d_min:.10g})^2*(({gap})<={d_max:.10g})"
 
+    # the zones reach 1 % beyond the largest particle's range, so round-off never leaves one out
+    reach = None if max_radius is None else 1.01 * (max_radius + d_max)
     lines: list[str] = []
     if floor:
+        group = "all"
+        if reach is not None:
+            group = "vdw_floor_near"
+            lines += [f"region vdw_floor_zone block INF INF INF INF INF {reach:.10g} units box",
+                      f"group {group} dynamic all region vdw_floor_zone every 1"]
         lines += [f"variable vdw_floor_fz atom -{magnitude('z-radius')}",
-                  "fix vdw_floor all addforce 0.0 0.0 v_vdw_floor_fz"]
+                  f"fix vdw_floor {group} addforce 0.0 0.0 v_vdw_floor_fz"]
     if blade is not None:
         front, thickness, height = blade
         back = f"(v_{front}-{thickness:.10g})"
+        group = "all"
+        if reach is not None:
+            # a block around the plate's cross-section that moves with the front face (displacement v_front)
+            group = "vdw_blade_near"
+            lines += [f"region vdw_blade_zone block {-thickness - reach:.10g} {reach:.10g} INF INF "
+                      f"{height - reach:.10g} INF move v_{front} NULL NULL units box",
+                      f"group {group} dynamic all region vdw_blade_zone every 1"]
         lines += [
             f"variable vdw_blade_ux atom (x>v_{front})*(x-v_{front})+(x<{back})*(x-{back})",
             f"variable vdw_blade_uz atom (z<{height:.10g})*(z-{height:.10g})",
@@ -352,7 +372,7 @@ def wall_vdw_commands(material: Material, floor: bool, blade: tuple[str, float, 
             "/(v_vdw_blade_d+(v_vdw_blade_d<=0))",
             "variable vdw_blade_fx atom -v_vdw_blade_f*v_vdw_blade_ux",
             "variable vdw_blade_fz atom -v_vdw_blade_f*v_vdw_blade_uz",
-            "fix vdw_blade all addforce v_vdw_blade_fx 0.0 v_vdw_blade_fz",
+            f"fix vdw_blade {group} addforce v_vdw_blade_fx 0.0 v_vdw_blade_fz",
         ]
     return lines
 

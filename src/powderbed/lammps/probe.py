@@ -33,7 +33,7 @@ BLADE_FRONT, BLADE_BOTTOM, BLADE_THICKNESS = 2e-4, 1.5e-4, 5e-5
 
 
 def _deck(material: Material, classes: RadiusClasses, wall: str | None, dt: float, steps: int,
-          every: int, observables: list[str], cohesive: bool, present: set[int]) -> str:
+          every: int, observables: list[str], cohesive: bool, present: set[int], max_radius: float) -> str:
     lines = [package_note(material), "units si", "atom_style sphere", "atom_modify map array",
              "boundary f p f", "comm_modify vel yes", "read_data probe.data",
              "neighbor 2e-6 bin", "neigh_modify delay 0 every 1 check yes",
@@ -41,14 +41,15 @@ def _deck(material: Material, classes: RadiusClasses, wall: str | None, dt: floa
              *pair_coeff_commands(material, classes, cohesive, present), "fix integrate all nve/sphere"]
     if wall == "floor":
         lines += wall_fix_commands(material, classes, "floor", "wall/gran", "zplane 0.0 NULL", cohesive)
-        lines += wall_vdw_commands(material, floor=cohesive, blade=None)
+        lines += wall_vdw_commands(material, floor=cohesive, blade=None, max_radius=max_radius)
     elif wall == "blade":
         lines += [f"variable front equal {BLADE_FRONT!r}",
                   f"region blade block {BLADE_FRONT - BLADE_THICKNESS!r} {BLADE_FRONT!r} INF INF {BLADE_BOTTOM!r} INF"
                   " side out units box"]
         lines += wall_fix_commands(material, classes, "blade", "wall/gran/region", "region blade", cohesive)
         if cohesive:
-            lines += wall_vdw_commands(material, floor=False, blade=("front", BLADE_THICKNESS, BLADE_BOTTOM))
+            lines += wall_vdw_commands(material, floor=False, blade=("front", BLADE_THICKNESS, BLADE_BOTTOM),
+                                       max_radius=max_radius)
     lines += [f"timestep {dt!r}"]
     lines += [f"variable obs{k} equal {expr}" for k, expr in enumerate(observables)]
     lines += ["thermo_style custom step " + " ".join(f"v_obs{k}" for k in range(len(observables))),
@@ -74,7 +75,7 @@ def run_probe(material: Material, classes: RadiusClasses, radii, positions, velo
                           n_types=classes.n)
         present = {int(kind) for kind in classes.type_of(radii)}
         (work / "in.probe").write_text(_deck(material, classes, wall, dt, steps, every, observables, cohesive,
-                                             present))
+                                             present, float(radii.max())))
         lines: list[str] = []
         run_lammps("in.probe", cwd=work, on_line=lines.append)
     rows, in_thermo = [], False
