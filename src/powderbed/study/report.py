@@ -18,7 +18,8 @@ from pathlib import Path
 from powderbed import __version__, atomic
 from powderbed.study.fidelity import fidelity_html
 from powderbed.study.figures import FigureFile
-from powderbed.study.tables import StudyResults, layer_rows, strip_rows, swept_text, value_label
+from powderbed.study.tables import (StudyResults, layer_rows, scatter_rows, strip_rows, swept_text,
+                                    value_label)
 
 REPORT_NAME = "report.html"
 
@@ -70,6 +71,42 @@ def _html_table(rows: list[dict], table_id: str) -> str:
     body = "\n".join("<tr>" + "".join(f"<td>{_format_cell(row.get(c, ''))}</td>" for c in columns) + "</tr>"
                      for row in rows)
     return f'<div class="scroll"><table id="{table_id}"><thead><tr>{head}</tr></thead><tbody>\n{body}\n</tbody></table></div>'
+
+
+def _scatter_html(results: StudyResults) -> str:
+    """The seed and strip scatter of the window statistics at every Bo with at least 2 seeds."""
+    rows = [row for row in scatter_rows(results) if row["n_seeds"] >= 2]
+    intro = ("<p>How far a window value can be trusted: at each Bo with several seeds, the mean over "
+             "the seeds ± the standard deviation between them, and in brackets the standard deviation "
+             "between the strips of one layer (mean over the seeds). With 2 seeds the seed sd is itself "
+             "uncertain by about 70 %. Every Bo and statistic is in <a href=\"scatter.csv\">scatter.csv</a>.</p>")
+    if not rows:
+        return intro.replace("<p>How far", "<p>No Bo of this study has 2 seeds (add seeds, e.g. sweep.more_seeds, "
+                             "for the seed scatter). How far") 
+    points = []
+    for row in rows:
+        point = (row["bond_number"], *(row.get(key) for key in results.swept_keys))
+        if point not in points:
+            points.append(point)
+    statistics = list(dict.fromkeys(row["statistic"] for row in rows))
+    cell = {(row["bond_number"], *(row.get(key) for key in results.swept_keys), row["statistic"]): row
+            for row in rows}
+
+    def label(point) -> str:
+        gamma = next(r["gamma_mJ_m2"] for r in rows if (r["bond_number"], *(r.get(k) for k in results.swept_keys))
+                     == point)
+        swept = ", ".join(f"{key} = {value_label(v)}" for key, v in zip(results.swept_keys, point[1:]))
+        return f"Bo = {point[0]:.4g} (γ = {gamma:.4g})" + (f", {swept}" if swept else "")
+
+    table = []
+    for key in statistics:
+        entry = {"statistic": key}
+        for point in points:
+            row = cell.get((*point, key))
+            entry[label(point)] = ("-" if row is None or not math.isfinite(row["mean"]) else
+                                   f"{row['mean']:.4g} ± {row['seed_sd']:.2g} [{row['strip_sd']:.2g}]")
+        table.append(entry)
+    return intro + _html_table(table, "scatter-table")
 
 
 #: columns of the layer summary table in the report (all of them are in layers.csv)
@@ -191,6 +228,8 @@ that holds a layer; the powder_* columns are the final mass balance (particles i
 blade, removed behind x = 0, removed past x = L; every category in layers.csv).</p>
 <h3>Window filling</h3>
 {_window_warnings(results)}
+<h3>Scatter between seeds and between strips</h3>
+{_scatter_html(results)}
 <details><summary>All metrics of every layer</summary>
 {_html_table(rows, "layers-table")}
 </details>

@@ -25,6 +25,10 @@ from powderbed.study.layout import ANALYSIS_DIR, LAYERS_DIR, STUDY_RECORD, read_
 
 LAYERS_TABLE = "layers.csv"
 STRIPS_TABLE = "strips.csv"
+SCATTER_TABLE = "scatter.csv"
+#: window statistics whose scatter between seeds and between strips scatter.csv gives
+SCATTER_STATISTICS = ("phi_mean", "phi_gap", "exposed_fraction", "window_fill", "Sa", "Sq", "Ssk", "Sku",
+                      "Qk_std", "Qk_skew", "Qpk_std", "Qpk_skew", "Lambda_mean", "lambda_ml")
 
 
 class ResultsError(RuntimeError):
@@ -273,6 +277,40 @@ def strip_rows(results: StudyResults) -> list[dict]:
     return rows
 
 
+def _sd(values: list[float]) -> float:
+    """Sample standard deviation of the finite values (NaN with fewer than 2)."""
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.std(finite, ddof=1)) if len(finite) >= 2 else math.nan
+
+
+def scatter_rows(results: StudyResults) -> list[dict]:
+    """One row per Bo, series of the swept keys and statistic of :data:`SCATTER_STATISTICS`: the mean
+    over the seeds, the sample standard deviation between seeds (``seed_sd``, NaN with one seed) and
+    between the strips of a layer (``strip_sd``, the mean over the seeds of each layer's strip sd).
+
+    The seed sd is the uncertainty of one layer's window value; with n seeds it is itself uncertain
+    by about 1/sqrt(2 (n - 1)) (71 % for 2 seeds)."""
+    rows = []
+    for bond in results.bond_numbers():
+        for series, _ in results.series():
+            layers = results.layers_at(float(bond), series)
+            if not layers:
+                continue
+            first = layers[0]
+            for key in SCATTER_STATISTICS:
+                values = [layer.metric(key) for layer in layers]
+                finite = [v for v in values if math.isfinite(v)]
+                strip_sds = [_sd([float(strip.get(key, math.nan)) for strip in layer.strips]) for layer in layers]
+                strip_sds = [v for v in strip_sds if math.isfinite(v)]
+                rows.append({
+                    "gamma_mJ_m2": first.gamma_mJ_m2, "bond_number": float(bond), **_swept_columns(results, first),
+                    "statistic": key, "n_seeds": len(finite), "seeds": " ".join(str(layer.seed) for layer in layers),
+                    "mean": float(np.mean(finite)) if finite else math.nan, "seed_sd": _sd(values),
+                    "strip_sd": float(np.mean(strip_sds)) if strip_sds else math.nan,
+                    "n_strips": len(first.strips)})
+    return rows
+
+
 def _write_csv(rows: list[dict], path: Path) -> None:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=list(rows[0]) if rows else ["layer"])
@@ -281,10 +319,13 @@ def _write_csv(rows: list[dict], path: Path) -> None:
     write_text(path, buffer.getvalue())
 
 
-def write_tables(results: StudyResults, study_dir: str | Path) -> tuple[Path, Path]:
-    """Write layers.csv (one row per layer) and strips.csv (one row per strip and layer)."""
+def write_tables(results: StudyResults, study_dir: str | Path) -> tuple[Path, Path, Path]:
+    """Write layers.csv (one row per layer), strips.csv (one row per strip and layer) and scatter.csv
+    (the seed and strip scatter of the window statistics per Bo)."""
     study_dir = Path(study_dir)
     layers_path, strips_path = study_dir / LAYERS_TABLE, study_dir / STRIPS_TABLE
+    scatter_path = study_dir / SCATTER_TABLE
     _write_csv(layer_rows(results), layers_path)
     _write_csv(strip_rows(results), strips_path)
-    return layers_path, strips_path
+    _write_csv(scatter_rows(results), scatter_path)
+    return layers_path, strips_path, scatter_path
