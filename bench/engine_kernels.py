@@ -1,6 +1,7 @@
 """Time the engine's two per-step kernels alone on the settled bed (profile of issue 2).
 
     python bench/engine_kernels.py [--n 20000] [--threads T] [--cohesion] [--repeats 30] [--rounds 7]
+    python bench/engine_kernels.py --from-run LAYER_DIR --at 0.4 [--gamma-mJ 0] [--threads T] ...
 
 Builds the settled bed of ``engine_throughput.py`` (cached in ``bench/.cache``), runs a
 few steps, then times ``forces.pair_forces`` (all pair contacts into the per-thread
@@ -10,6 +11,12 @@ restored before every round, so each round times the same work. Prints one JSON 
 pair_ns_per_listed_pair, pair_ns_per_particle, particle_ns_per_particle (medians over the
 rounds, and the minima), listed_pairs_per_particle, threads, n. The two kernels together
 are a step of the real loop (``advance`` adds no per-step work of its own).
+
+``--from-run`` times the kernels on a spreading run's state instead (as
+``bench/spreading_throughput.py`` sets up its windows: the snapshot at ``--at`` s, or the nearest
+earlier one stepped there, then 200 steps); ``--gamma-mJ`` runs them with another surface energy
+on that state (e.g. the dry, vectorised law on a cohesive run's bonded heap: the same pairs, the
+other loop). The line then also gives the share of listed pairs in contact.
 """
 
 from __future__ import annotations
@@ -106,6 +113,33 @@ def time_kernels(sim: Simulation, threads: int, repeats: int, rounds: int, walls
     return out
 
 
+def _run_state(layer_dir: Path, at: float, threads: int) -> Simulation:
+    """The run's state at ``at`` s (spreading_throughput's window set-up), 200 steps on."""
+    import spreading_throughput as st
+
+    from powderbed.config import load_config
+    from powderbed.scenarios.spreading import generate_powder, time_step
+
+    cfg = load_config(layer_dir / "config.toml")
+    dt = time_step(cfg, generate_powder(cfg, np.random.default_rng(cfg.seed))[0])
+    *state, step = st.window_state(cfg, layer_dir, st._snapshots(layer_dir), at, dt, threads)
+    sim = st.build_native(cfg, state, dt, step * dt, threads)
+    sim.step(200)
+    return sim
+
+
+def _contact_share(sim: Simulation) -> float:
+    """Share of the listed pairs whose spheres overlap."""
+    lst, kin = sim._list, sim._p.kinematics
+    d = kin[lst.owner, :3] - kin[lst.neighbours, :3]
+    lengths = sim._box.lengths
+    for axis in range(3):
+        if sim._box.periodic[axis]:
+            d[:, axis] -= lengths[axis] * np.round(d[:, axis] / lengths[axis])
+    gap = np.sqrt((d * d).sum(axis=1)) - kin[lst.owner, 3] - kin[lst.neighbours, 3]
+    return float((gap < 0).mean()) if gap.size else 0.0
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=20000, help="number of particles (default 20000)")
@@ -114,16 +148,30 @@ def main(argv=None) -> dict:
     ap.add_argument("--repeats", type=int, default=30, help="kernel calls per timed round (default 30)")
     ap.add_argument("--rounds", type=int, default=7, help="timed rounds (default 7)")
     ap.add_argument("--seed", type=int, default=1, help="PSD sample seed of the bed")
+    ap.add_argument("--from-run", type=Path, help="a layer directory of a spreading run with snapshots")
+    ap.add_argument("--at", type=float, default=0.4, help="with --from-run: simulated time of the state (s)")
+    ap.add_argument("--gamma-mJ", type=float, help="with --from-run: surface energy to time instead of the run's")
     args = ap.parse_args(argv)
     for name in ("n", "threads", "repeats", "rounds"):
         if getattr(args, name) < 1:
             ap.error(f"--{name} must be >= 1")
-    positions, radii, lo, hi = settled_bed(args.n, args.seed, args.threads)
-    sim = Simulation(Material(surface_energy=SURFACE_ENERGY if args.cohesion else 0.0), box_lo=lo, box_hi=hi,
-                     periodic=(True, True, False), dt=DT, threads=args.threads)
-    sim.add_wall(PlaneWall(z=0.0))
-    sim.add_particles(positions, radii)
-    sim.step(20)
+    extra = {}
+    if args.from_run is not None:
+        sim = _run_state(args.from_run, args.at, args.threads)
+        if args.gamma_mJ is not None:
+            sim.set_surface_energy(args.gamma_mJ * 1e-3)
+        sim._ensure_list()
+        extra = {"from_run": str(args.from_run), "at_s": args.at,
+                 "surface_energy_mJ_m2": sim.material.surface_energy * 1e3,
+                 "listed_pairs_in_contact": round(_contact_share(sim), 3)}
+        args.cohesion = sim.material.surface_energy > 0
+    else:
+        positions, radii, lo, hi = settled_bed(args.n, args.seed, args.threads)
+        sim = Simulation(Material(surface_energy=SURFACE_ENERGY if args.cohesion else 0.0), box_lo=lo, box_hi=hi,
+                         periodic=(True, True, False), dt=DT, threads=args.threads)
+        sim.add_wall(PlaneWall(z=0.0))
+        sim.add_particles(positions, radii)
+        sim.step(20)
     timing = time_kernels(sim, args.threads, args.repeats, args.rounds)
     n, listed = timing["n"], timing["listed_pairs"]
     pair_s, finish_s = timing["pair_s"], timing["finish_s"]
@@ -136,7 +184,7 @@ def main(argv=None) -> dict:
               "min_pair_ns_per_listed_pair": round(min(pair_s) / listed * 1e9, 2),
               "min_particle_ns_per_particle": round(min(finish_s) / n * 1e9, 2),
               "kernels_particle_steps_per_s": round(n / (pair + finish)),
-              "rounds": args.rounds, "repeats": args.repeats, "threading_layer": numba.threading_layer()}
+              "rounds": args.rounds, "repeats": args.repeats, "threading_layer": numba.threading_layer(), **extra}
     print(json.dumps(result), flush=True)
     return result
 
