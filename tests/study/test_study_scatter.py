@@ -43,3 +43,34 @@ def test_report_table_shows_only_values_with_several_seeds():
     lone = StudyResults(study_dir=Path("."), study={"reference_diameter_um": 39.0, "layers": []},
                         layers=[_layer(0.0, 1, 0.5, [0.5, 0.5])])
     assert "No Bo of this study has 2 seeds" in _scatter_html(lone)
+
+
+def _line_results(noise: list[float]) -> StudyResults:
+    """phi = 0.6 - 0.001 Bo (+ noise per layer) at Bo = 0, 50, 100, with 2 seeds at Bo = 0 and 100."""
+    points = [(0.0, 1), (0.0, 2), (0.5, 1), (1.0, 1), (1.0, 2)]
+    layers = [_layer(g, seed, 0.6 - 0.1 * g + e, [0.5]) for (g, seed), e in zip(points, noise)]
+    return StudyResults(study_dir=Path("."), study={"reference_diameter_um": 39.0, "layers": []}, layers=layers)
+
+
+def test_trend_of_an_exact_line_is_its_slope_and_a_perfect_rank_correlation():
+    from powderbed.study.tables import trend_rows
+    rows = {r["statistic"]: r for r in trend_rows(_line_results([0.0, 0.02, 0.0, 0.0, 0.02]))}
+    phi = rows["phi_mean"]
+    assert phi["n_layers"] == 5 and (phi["bo_min"], phi["bo_max"]) == (0.0, 100.0)
+    assert phi["first"] == pytest.approx(0.61) and phi["last"] == pytest.approx(0.51)
+    # the seed pairs differ by 0.02 at both ends: pooled sd = 0.02 / sqrt(2)
+    assert phi["pooled_seed_sd"] == pytest.approx(0.02 / math.sqrt(2))
+    assert phi["change_in_seed_sd"] == pytest.approx(-0.1 / (0.02 / math.sqrt(2)))
+    # least squares through (0, .6), (0, .62), (50, .55), (100, .5), (100, .52): slope -0.001 per Bo
+    assert phi["slope_per_100_bo"] == pytest.approx(-0.1, rel=1e-9)
+    assert phi["spearman_rho"] < -0.8
+    assert math.isnan(rows["Sku"]["slope_per_100_bo"]) and rows["Sku"]["n_layers"] == 0
+    # Sa = 10 + seed: no Bo dependence, its rank correlation is 0 by symmetry of the seeds
+    assert rows["Sa"]["change"] == pytest.approx(0.0)
+
+
+def test_report_lists_the_trends_or_says_why_not():
+    from powderbed.study.report import _trends_html
+    assert "phi_mean" in _trends_html(_line_results([0.0] * 5)) and "0 → 100" in _trends_html(_line_results([0.0] * 5))
+    assert "Fewer than 3 layers" in _trends_html(_results().__class__(study_dir=Path("."), study={}, layers=[
+        _layer(0.0, 1, 0.5, [0.5]), _layer(0.5, 1, 0.4, [0.4])]))

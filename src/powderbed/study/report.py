@@ -19,7 +19,7 @@ from powderbed import __version__, atomic
 from powderbed.study.fidelity import fidelity_html
 from powderbed.study.figures import FigureFile
 from powderbed.study.tables import (StudyResults, layer_rows, scatter_rows, strip_rows, swept_text,
-                                    value_label)
+                                    trend_rows, value_label)
 
 REPORT_NAME = "report.html"
 
@@ -107,6 +107,35 @@ def _scatter_html(results: StudyResults) -> str:
                                    f"{row['mean']:.4g} ± {row['seed_sd']:.2g} [{row['strip_sd']:.2g}]")
         table.append(entry)
     return intro + _html_table(table, "scatter-table")
+
+
+def _trends_html(results: StudyResults) -> str:
+    """Each window statistic's change with Bo (trends.csv), one row per statistic and series."""
+    rows = trend_rows(results)
+    if not rows or all(row["n_layers"] < 3 for row in rows):
+        return "<p>Fewer than 3 layers: no trend with Bo to fit.</p>"
+
+    def number(value, digits=3) -> str:
+        return "-" if not math.isfinite(value) else f"{value:.{digits}g}"
+
+    table = []
+    for row in rows:
+        entry = {key: value_label(row[key]) for key in results.swept_keys}
+        entry.update({
+            "statistic": row["statistic"], "layers": row["n_layers"],
+            "Bo": f"{number(row['bo_min'])} → {number(row['bo_max'])}",
+            "value": f"{number(row['first'], 4)} → {number(row['last'], 4)}",
+            "change / pooled seed sd": number(row["change_in_seed_sd"], 2),
+            "slope per 100 Bo ± se": f"{number(row['slope_per_100_bo'])} ± {number(row['slope_se'], 2)}",
+            "Spearman ρ (p)": f"{number(row['spearman_rho'], 2)} ({number(row['spearman_p'], 2)})",
+        })
+        table.append(entry)
+    intro = ("<p>How each window statistic changes with Bo, from every layer's value (all seeds): the mean "
+             "at the lowest and the highest Bo, their difference in units of the pooled seed-to-seed sd "
+             "(where some Bo has 2 seeds), a least-squares slope with its standard error, and the rank "
+             "correlation with Bo with its p-value (a monotonic trend, linear or not). A |change| of a few "
+             "seed sd, or p &lt; 0.05, is a trend the seeds resolve; also in <a href=\"trends.csv\">trends.csv</a>.</p>")
+    return intro + _html_table(table, "trends-table")
 
 
 #: columns of the layer summary table in the report (all of them are in layers.csv)
@@ -230,6 +259,8 @@ blade, removed behind x = 0, removed past x = L; every category in layers.csv).<
 {_window_warnings(results)}
 <h3>Scatter between seeds and between strips</h3>
 {_scatter_html(results)}
+<h3>Trends with Bo</h3>
+{_trends_html(results)}
 <details><summary>All metrics of every layer</summary>
 {_html_table(rows, "layers-table")}
 </details>

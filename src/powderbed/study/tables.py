@@ -26,6 +26,7 @@ from powderbed.study.layout import ANALYSIS_DIR, LAYERS_DIR, STUDY_RECORD, read_
 LAYERS_TABLE = "layers.csv"
 STRIPS_TABLE = "strips.csv"
 SCATTER_TABLE = "scatter.csv"
+TRENDS_TABLE = "trends.csv"
 #: window statistics whose scatter between seeds and between strips scatter.csv gives
 SCATTER_STATISTICS = ("phi_mean", "phi_gap", "exposed_fraction", "window_fill", "Sa", "Sq", "Ssk", "Sku",
                       "Qk_std", "Qk_skew", "Qpk_std", "Qpk_skew", "Lambda_mean", "lambda_ml")
@@ -311,6 +312,57 @@ def scatter_rows(results: StudyResults) -> list[dict]:
     return rows
 
 
+def trend_rows(results: StudyResults) -> list[dict]:
+    """How each statistic of :data:`SCATTER_STATISTICS` changes with Bo, one row per statistic and
+    series of the swept keys, from every layer's window value (all seeds):
+
+    - ``slope_per_100_bo`` and ``slope_se``: least-squares line through the layers' values against
+      Bo (scipy.stats.linregress), per 100 Bo, with its standard error from the residuals;
+    - ``spearman_rho`` and ``spearman_p``: rank correlation with Bo and its two-sided p-value (a
+      monotonic trend whether or not it is linear);
+    - ``first`` and ``last``: the mean over the seeds at the lowest and the highest Bo, their
+      difference ``change`` and ``change_in_seed_sd``, that difference over the pooled seed sd
+      (the seed sds of every Bo with 2 seeds or more, pooled; NaN without such a Bo).
+    NaN where fewer than 3 layers have a finite value (or, for the rank test, all values are equal)."""
+    from scipy import stats
+
+    rows = []
+    for series, _ in results.series():
+        layers = [layer for layer in results.layers if layer.series == series]
+        if not layers:
+            continue
+        for key in SCATTER_STATISTICS:
+            points = [(layer.bond_number, layer.metric(key)) for layer in layers]
+            points = [(b, v) for b, v in points if math.isfinite(v)]
+            row = {**_swept_columns(results, layers[0]), "statistic": key, "n_layers": len(points),
+                   "bo_min": math.nan, "bo_max": math.nan, "first": math.nan, "last": math.nan, "change": math.nan,
+                   "pooled_seed_sd": math.nan, "change_in_seed_sd": math.nan, "slope_per_100_bo": math.nan,
+                   "slope_se": math.nan, "spearman_rho": math.nan, "spearman_p": math.nan}
+            bonds = sorted({b for b, _ in points})
+            if len(bonds) >= 2:
+                first = [v for b, v in points if b == bonds[0]]
+                last = [v for b, v in points if b == bonds[-1]]
+                row.update(bo_min=bonds[0], bo_max=bonds[-1], first=float(np.mean(first)), last=float(np.mean(last)))
+                row["change"] = row["last"] - row["first"]
+                groups = [[v for b, v in points if b == bond] for bond in bonds]
+                dof = sum(len(g) - 1 for g in groups if len(g) >= 2)
+                if dof > 0:
+                    pooled = math.sqrt(sum(float(np.var(g, ddof=1)) * (len(g) - 1) for g in groups if len(g) >= 2)
+                                       / dof)
+                    row["pooled_seed_sd"] = pooled
+                    row["change_in_seed_sd"] = row["change"] / pooled if pooled > 0 else math.nan
+            if len(points) >= 3 and len(bonds) >= 2:
+                x = np.array([b for b, _ in points])
+                y = np.array([v for _, v in points])
+                fit = stats.linregress(x, y)
+                row.update(slope_per_100_bo=100.0 * fit.slope, slope_se=100.0 * fit.stderr)
+                if np.ptp(y) > 0:
+                    rho = stats.spearmanr(x, y)
+                    row.update(spearman_rho=float(rho.statistic), spearman_p=float(rho.pvalue))
+            rows.append(row)
+    return rows
+
+
 def _write_csv(rows: list[dict], path: Path) -> None:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=list(rows[0]) if rows else ["layer"])
@@ -319,13 +371,12 @@ def _write_csv(rows: list[dict], path: Path) -> None:
     write_text(path, buffer.getvalue())
 
 
-def write_tables(results: StudyResults, study_dir: str | Path) -> tuple[Path, Path, Path]:
-    """Write layers.csv (one row per layer), strips.csv (one row per strip and layer) and scatter.csv
-    (the seed and strip scatter of the window statistics per Bo)."""
+def write_tables(results: StudyResults, study_dir: str | Path) -> tuple[Path, ...]:
+    """Write layers.csv (one row per layer), strips.csv (one row per strip and layer), scatter.csv
+    (the seed and strip scatter of the window statistics per Bo) and trends.csv (their change with Bo)."""
     study_dir = Path(study_dir)
-    layers_path, strips_path = study_dir / LAYERS_TABLE, study_dir / STRIPS_TABLE
-    scatter_path = study_dir / SCATTER_TABLE
-    _write_csv(layer_rows(results), layers_path)
-    _write_csv(strip_rows(results), strips_path)
-    _write_csv(scatter_rows(results), scatter_path)
-    return layers_path, strips_path, scatter_path
+    paths = (study_dir / LAYERS_TABLE, study_dir / STRIPS_TABLE, study_dir / SCATTER_TABLE, study_dir / TRENDS_TABLE)
+    for rows, path in zip((layer_rows(results), strip_rows(results), scatter_rows(results), trend_rows(results)),
+                          paths):
+        _write_csv(rows, path)
+    return paths
