@@ -14,7 +14,9 @@ The scatter is the sample standard deviation between the reference layers (seeds
 are at least 2 of them (``scatter_kind`` = "seeds"); with a single reference layer it is the
 strip-to-strip standard deviation of that layer (``scatter_kind`` = "strips", a proxy for the
 seed-to-seed scatter of a whole window, which it over-estimates by about sqrt(number of strips)
-for independent strips; the output says which was used).
+for independent strips; the output says which was used). ``--scatter-from-candidate`` takes the
+sd between the single candidate's seeds instead (``scatter_kind`` = "candidate seeds"): for a
+reference with one seed per gamma, e.g. the W = 0.5 mm slice against the medium preset's two seeds.
 """
 
 from __future__ import annotations
@@ -60,7 +62,13 @@ def load_study(study_dir: Path) -> tuple[list[dict], list[dict]]:
                      "`powderbed study` output directory or one of its analysed layers/<name>")
 
 
-def compare(reference: list[Path], candidates: dict[str, list[Path]]) -> list[dict]:
+def compare(reference: list[Path], candidates: dict[str, list[Path]], scatter_from_candidate: bool = False) -> list[dict]:
+    """One record per gamma and statistic (see the module docstring). ``scatter_from_candidate``: the
+    scatter is the sample sd between the single candidate's layers (seeds) where it has 2 or more
+    (``scatter_kind`` "candidate seeds"), for a reference with one layer per gamma, e.g. a wider
+    slice with one seed against a preset with two."""
+    if scatter_from_candidate and len(candidates) != 1:
+        raise SystemExit("the scatter can come from a candidate only when there is exactly one")
     ref_layers, ref_strips = [], []
     for path in reference:
         layers, strips = load_study(path)
@@ -75,7 +83,14 @@ def compare(reference: list[Path], candidates: dict[str, list[Path]]) -> list[di
             if not values:
                 continue
             mean = statistics.fmean(values)
-            if len(values) >= 2:
+            own = []
+            if scatter_from_candidate:
+                (rows,) = cand.values()
+                own = [v for v in (_value(r, key) for r in rows if float(r["gamma_mJ_m2"]) == gamma)
+                       if math.isfinite(v)]
+            if len(own) >= 2:
+                scatter, kind = statistics.stdev(own), "candidate seeds"
+            elif len(values) >= 2:
                 scatter, kind = statistics.stdev(values), "seeds"
             else:
                 strip_values = [v for v in (_value(s, key) for s in ref_strips if float(s["gamma_mJ_m2"]) == gamma)
@@ -114,6 +129,8 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--candidate", nargs="*", default=[], metavar="NAME=DIR[,DIR...]",
                     help="studies to compare (several directories of one candidate separated by commas)")
     ap.add_argument("--markdown", action="store_true", help="print a markdown table instead of JSON lines")
+    ap.add_argument("--scatter-from-candidate", action="store_true",
+                    help="take the scatter from the single candidate's seeds (a reference with one seed per gamma)")
     ap.add_argument("-o", "--output", type=Path, help="also write the JSON lines to this file")
     ap.add_argument("--write-fidelity", metavar="PRESET",
                     help="store the comparison of the single candidate, which is the preset PRESET, in "
@@ -128,7 +145,7 @@ def main(argv=None) -> list[dict]:
             ap.error(f"--candidate {item!r}: write NAME=STUDY_DIR")
         name, dirs = item.split("=", 1)
         candidates[name] = [Path(d) for d in dirs.split(",")]
-    records = compare(args.reference, candidates)
+    records = compare(args.reference, candidates, args.scatter_from_candidate)
     text = "\n".join(json.dumps(r) for r in records)
     if args.output:
         args.output.write_text(text + "\n")

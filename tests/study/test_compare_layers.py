@@ -33,3 +33,13 @@ def test_z_is_the_difference_in_seed_scatters_and_zero_scatter_counts_only_equal
     assert phi["quick_z"] == pytest.approx((0.41 - 0.58) / (0.02 / math.sqrt(2)))
     assert records["window_fill"]["quick_z"] == 0.0  # equal, no scatter: within
     assert math.isnan(records["Sa"]["quick_z"])  # different, no scatter: outside
+
+
+def test_scatter_from_the_candidate_seeds_for_a_single_reference_layer(tmp_path):
+    wide = _study(tmp_path / "w", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.074}])
+    medium = _study(tmp_path / "m", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.041}, {"gamma_mJ_m2": 0.5, "phi_mean": 0.053}])
+    (phi,) = compare([wide], {"medium": [medium]}, scatter_from_candidate=True)
+    assert phi["scatter_kind"] == "candidate seeds" and phi["scatter"] == pytest.approx(0.012 / math.sqrt(2))
+    assert phi["medium_z"] == pytest.approx((0.047 - 0.074) / (0.012 / math.sqrt(2)))
+    with pytest.raises(SystemExit):
+        compare([wide], {"a": [medium], "b": [medium]}, scatter_from_candidate=True)

@@ -44,7 +44,7 @@ def test_a_study_that_changes_the_geometry_is_no_measured_preset(measured):
 def test_the_section_names_every_statistic_outside_the_scatter(measured):
     page = fidelity.fidelity_html(preset("quick").to_toml())
     assert "Fidelity of the quick preset" in page
-    assert "Caveat: 2 of 3 statistics" in page
+    assert "Caveat: 2 of 3 statistics" in page and "by more than 2 scatters" in page
     assert "phi_mean at γ = 0" in page and "Sku at γ = 0.5" in page  # no scatter known: not claimed within
     assert "Sa at" not in page
     assert [r["statistic"] for r in fidelity.diverging(measured["presets"]["quick"])] == ["phi_mean", "Sku"]

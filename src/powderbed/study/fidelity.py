@@ -67,10 +67,14 @@ def fidelity_html(base_scenario_toml: str) -> str:
                     f"<td>{r['reference_mean']:.4g}</td><td>{r['scatter']:.2g} ({html.escape(r['scatter_kind'])})</td>"
                     f"<td{mark}>{r['preset']:.4g}</td><td{mark}>{z:+.1f}</td></tr>")
     bad = diverging(entry)
+    far = [r for r in bad if not (math.isfinite(r.get("z", math.nan)) and abs(r["z"]) <= 2 * WITHIN)]
     verdict = (f'<p class="broken">Caveat: {len(bad)} of {len(entry["records"])} statistics of the '
-               f"{html.escape(name)} preset lie outside the reference-scale scatter: "
-               + html.escape(", ".join(f"{r['statistic']} at γ = {r['gamma_mJ_m2']:g}" for r in bad))
-               + ". Read its trends as qualitative.</p>") if bad else (
+               f"{html.escape(name)} preset lie outside the reference-scale scatter (|z| > {WITHIN:g}), "
+               f"{len(far)} of them by more than {2 * WITHIN:g} scatters: "
+               + html.escape(", ".join(f"{r['statistic']} at γ = {r['gamma_mJ_m2']:g} (z = {r['z']:+.1f})"
+                                       for r in bad))
+               + ". Where a trend rests on these, it is the preset's, not the reference-scale layer's.</p>"
+               ) if bad else (
         f"<p>Every compared statistic of the {html.escape(name)} preset lies within the reference-scale "
         "scatter.</p>")
     return (f"<h2>Fidelity of the {html.escape(name)} preset</h2>\n"
