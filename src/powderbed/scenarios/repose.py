@@ -39,11 +39,11 @@ import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from powderbed import __version__
-from powderbed.provenance import provenance
 from powderbed.atomic import write_bytes
 from powderbed.config import (ConfigError, Interval, MaterialConfig, NumericsConfig, PSDConfig, _emit_section,
                               _KeyError, _Section, apply_dotted_updates)
 from powderbed.errors import format_validation_error
+from powderbed.provenance import provenance
 from powderbed.psd import sample_solid_volume, summarize
 from powderbed.scenarios.checkpoint import read_checkpoint, write_checkpoint
 from powderbed.scenarios.generation import place_without_overlap

@@ -124,6 +124,11 @@ def _value_text(value: Any) -> str:
     return re.sub(r"[^A-Za-z0-9.+-]+", "-", str(value)).strip("-")
 
 
+def _same_sweep_value(a: float, b: float) -> bool:
+    """A value of ``sweep.more_seeds.at`` names this value of the sweep (equal to round-off)."""
+    return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+
+
 def _same_value(a: Any, b: Any) -> bool:
     return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True) or (
         isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool)
@@ -188,15 +193,13 @@ class Sweep(_Strict):
         if not more.at or not more.seeds:
             raise ValueError("sweep.more_seeds needs a non-empty 'at' (values of sweep."
                              f"{key}) and a non-empty 'seeds', e.g. at = [{values[0]}], seeds = [2]")
-        missing = [v for v in more.at if not any(math.isclose(v, w, rel_tol=1e-9, abs_tol=1e-12) for w in values)]
+        missing = [v for v in more.at if not any(_same_sweep_value(v, w) for w in values)]
         if missing:
             raise ValueError(f"sweep.more_seeds.at lists {missing}, which sweep.{key} does not hold ({values}): "
                              "give values of the sweep")
         if len(set(more.seeds)) != len(more.seeds) or min(more.seeds) < 0:
             raise ValueError(f"sweep.more_seeds.seeds must be distinct integers >= 0, got {more.seeds}")
-        if self.seeds is not None and set(more.seeds) & set(self.seeds):
-            raise ValueError(f"sweep.more_seeds.seeds repeats {sorted(set(more.seeds) & set(self.seeds))} of "
-                             "sweep.seeds, which run at every value already: give other seeds")
+        # that they differ from the seeds run at every value is checked in plan_study, which knows those
 
     def _check_keys(self) -> None:
         """Swept keys: real scenario keys the sweep does not set already, each with distinct values."""
@@ -495,8 +498,7 @@ def plan_study(study: StudyConfig, source_text: str, source: str, base_dir: Path
         raise StudyConfigError(f"{source}: sweep.more_seeds.seeds repeats {sorted(set(more.seeds) & set(seeds))} "
                                f"of the seeds run at every value ({seeds}): give other seeds")
     given = sweep.surface_energy_mJ_m2 if sweep.surface_energy_mJ_m2 is not None else sweep.bond_numbers
-    more_at = {g for g, v in zip(gammas, given)
-               if more is not None and any(math.isclose(v, w, rel_tol=1e-9, abs_tol=1e-12) for w in more.at)}
+    more_at = {g for g, v in zip(gammas, given) if more is not None and any(_same_sweep_value(v, w) for w in more.at)}
 
     combinations = [dict(zip(swept_keys, values)) for values in itertools.product(*swept_keys.values())]
     layers = []

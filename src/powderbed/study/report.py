@@ -76,37 +76,30 @@ def _html_table(rows: list[dict], table_id: str) -> str:
 def _scatter_html(results: StudyResults) -> str:
     """The seed and strip scatter of the window statistics at every Bo with at least 2 seeds."""
     rows = [row for row in scatter_rows(results) if row["n_seeds"] >= 2]
-    intro = ("<p>How far a window value can be trusted: at each Bo with several seeds, the mean over "
-             "the seeds ± the standard deviation between them, and in brackets the standard deviation "
-             "between the strips of one layer (mean over the seeds). With 2 seeds the seed sd is itself "
-             "uncertain by about 70 %. Every Bo and statistic is in <a href=\"scatter.csv\">scatter.csv</a>.</p>")
+    explanation = ("at each Bo with several seeds, the mean over the seeds ± the standard deviation between "
+                   "them, and in brackets the standard deviation between the strips of one layer (mean over "
+                   "the seeds). With 2 seeds the seed sd is itself uncertain by about 70 %. Every Bo and "
+                   "statistic is in <a href=\"scatter.csv\">scatter.csv</a>.</p>")
     if not rows:
-        return intro.replace("<p>How far", "<p>No Bo of this study has 2 seeds (add seeds, e.g. sweep.more_seeds, "
-                             "for the seed scatter). How far") 
-    points = []
+        return ("<p>No Bo of this study has 2 seeds (add seeds, e.g. sweep.more_seeds, for the seed scatter). "
+                "How far a window value can be trusted: " + explanation)
+    labels: dict[tuple, str] = {}  # (Bo, swept values) -> column heading, in the rows' order
     for row in rows:
         point = (row["bond_number"], *(row.get(key) for key in results.swept_keys))
-        if point not in points:
-            points.append(point)
-    statistics = list(dict.fromkeys(row["statistic"] for row in rows))
+        if point not in labels:
+            swept = ", ".join(f"{key} = {value_label(v)}" for key, v in zip(results.swept_keys, point[1:]))
+            labels[point] = f"Bo = {point[0]:.4g} (γ = {row['gamma_mJ_m2']:.4g})" + (f", {swept}" if swept else "")
     cell = {(row["bond_number"], *(row.get(key) for key in results.swept_keys), row["statistic"]): row
             for row in rows}
-
-    def label(point) -> str:
-        gamma = next(r["gamma_mJ_m2"] for r in rows if (r["bond_number"], *(r.get(k) for k in results.swept_keys))
-                     == point)
-        swept = ", ".join(f"{key} = {value_label(v)}" for key, v in zip(results.swept_keys, point[1:]))
-        return f"Bo = {point[0]:.4g} (γ = {gamma:.4g})" + (f", {swept}" if swept else "")
-
     table = []
-    for key in statistics:
+    for key in dict.fromkeys(row["statistic"] for row in rows):
         entry = {"statistic": key}
-        for point in points:
+        for point, label in labels.items():
             row = cell.get((*point, key))
-            entry[label(point)] = ("-" if row is None or not math.isfinite(row["mean"]) else
-                                   f"{row['mean']:.4g} ± {row['seed_sd']:.2g} [{row['strip_sd']:.2g}]")
+            entry[label] = ("-" if row is None or not math.isfinite(row["mean"]) else
+                            f"{row['mean']:.4g} ± {row['seed_sd']:.2g} [{row['strip_sd']:.2g}]")
         table.append(entry)
-    return intro + _html_table(table, "scatter-table")
+    return "<p>How far a window value can be trusted: " + explanation + _html_table(table, "scatter-table")
 
 
 def _trends_html(results: StudyResults) -> str:
