@@ -30,6 +30,7 @@ from click.testing import CliRunner
 from powderbed import __version__
 from powderbed.cli import main
 from powderbed.materials import GRAVITY
+from powderbed.provenance import source_commit
 from powderbed.study.config import load_study
 from powderbed.study.figures import FIGURES
 from powderbed.study.runner import StudyError, run_study
@@ -146,6 +147,7 @@ def test_layers_table_has_a_row_per_layer_with_bond_numbers_and_metrics(study):
         assert float(row["wall_s"]) > 0
         assert 0.0 < float(row["phi"]) < 0.75
         assert float(row["Sq"]) >= float(row["Sa"]) > 0.0  # Sq >= Sa for any surface (Jensen)
+        assert row["commit"] == (source_commit()["commit"] or "")[:12] and row["cpu"]  # the software that made it
     for column in ("Ssk", "Sku", "Qk_std", "Qk_skew", "Qpk_std", "Qpk_skew", "E_Lambda", "lambda_ml",
                    "lambda_fit", "simulation_wall_s", "analysis_wall_s"):
         assert column in rows[0]
@@ -186,6 +188,7 @@ def test_report_embeds_every_figure_and_the_study_parameters(study):
     assert f"powderbed {__version__}" in page
     assert "[base.overrides]" in page and '"geometry.length_mm" = 1.0' in page  # the study file itself
     assert "d_ref = 39.08 µm" in page
+    assert '<table id="software-table">' in page
     assert page.count("<tr>") >= 1 + len(GAMMAS)
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from powderbed import __version__, atomic
 from powderbed.study.fidelity import fidelity_html
 from powderbed.study.figures import FigureFile
-from powderbed.study.tables import (StudyResults, layer_rows, scatter_rows, strip_rows, swept_text,
+from powderbed.study.tables import (COMMIT_DIGITS, StudyResults, layer_rows, scatter_rows, strip_rows, swept_text,
                                     trend_rows, value_label)
 
 REPORT_NAME = "report.html"
@@ -205,6 +205,40 @@ def _engine_text(record: dict) -> str:
     return "powderbed native DEM engine (SPEC.md 2)"
 
 
+def _software_html(results: StudyResults) -> str:
+    """Which source commit, library versions and CPU made which layers (summary.json ``provenance``)."""
+    groups: dict[tuple, list[str]] = {}
+    unknown, changed = [], []
+    for layer in results.layers:
+        origin = layer.provenance
+        if not origin:
+            unknown.append(layer.name)
+            continue
+        libraries = origin.get("libraries") or {}
+        key = (origin.get("commit") or "not a git checkout", origin.get("dirty"), origin.get("powderbed_version"),
+               ", ".join(f"{name} {libraries[name]}" for name in sorted(libraries) if libraries[name]),
+               f"{origin.get('cpu', '?')} ({origin.get('cpu_count', '?')} cores)", origin.get("python"))
+        groups.setdefault(key, []).append(layer.name)
+        if layer.software_changed:
+            changed.append(layer.name)
+    rows = [{"commit": commit[:COMMIT_DIGITS], "uncommitted changes": {None: "?", True: "yes", False: "no"}[dirty],
+             "powderbed": version, "Python": python, "libraries": libraries, "CPU": cpu,
+             "layers": ", ".join(names)}
+            for (commit, dirty, version, libraries, cpu, python), names in groups.items()]
+    text = ("<p>The software and machine each layer's simulation started with (summary.json "
+            "<code>provenance</code>; the commit of the source checkout and whether it had uncommitted changes). "
+            "Layers made by different commits are comparable when the engine and scenario code are the same in "
+            "both (<code>git diff COMMIT1 COMMIT2 -- src/powderbed/engine src/powderbed/scenarios</code>).</p>")
+    if rows:
+        text += _html_table(rows, "software-table")
+    if changed:
+        text += ("<p class=\"broken\">Resumed with other software than they started with (summary.json "
+                 f"<code>provenance_at_finish</code>): {html.escape(', '.join(changed))}.</p>")
+    if unknown:
+        text += f"<p>Not recorded (made before powderbed recorded it): {html.escape(', '.join(unknown))}.</p>"
+    return text
+
+
 def write_report(results: StudyResults, figures: list[FigureFile], study_dir: str | Path) -> Path:
     """Write STUDY_DIR/report.html and return its path."""
     study_dir = Path(study_dir)
@@ -269,6 +303,8 @@ blade, removed behind x = 0, removed past x = L; every category in layers.csv).<
 <pre>{html.escape(record['study_toml'], quote=False)}</pre>
 <h3>Engine</h3>
 <p>{_engine_text(record)}</p>
+<h3>Software and machine</h3>
+{_software_html(results)}
 <h3>Analysis options</h3>
 <pre>{html.escape(options, quote=False)}</pre>
 <details><summary>Base scenario (every layer: this, with its own surface energy{swept_note} and seed)</summary>

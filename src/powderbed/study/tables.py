@@ -27,6 +27,8 @@ LAYERS_TABLE = "layers.csv"
 STRIPS_TABLE = "strips.csv"
 SCATTER_TABLE = "scatter.csv"
 TRENDS_TABLE = "trends.csv"
+#: hex digits of a commit in the tables (git's short form is 7; 12 stays unique in any project this size)
+COMMIT_DIGITS = 12
 #: window statistics whose scatter between seeds and between strips scatter.csv gives
 SCATTER_STATISTICS = ("phi_mean", "phi_gap", "exposed_fraction", "window_fill", "Sa", "Sq", "Ssk", "Sku",
                       "Qk_std", "Qk_skew", "Qpk_std", "Qpk_skew", "Lambda_mean", "lambda_ml")
@@ -90,13 +92,27 @@ class LayerResult:
         return float(value) if isinstance(value, (int, float)) else math.nan
 
     @cached_property
+    def summary(self) -> dict:
+        """The run's summary.json (empty for a layer without one)."""
+        path = self.directory.parent / SUMMARY
+        return json.loads(path.read_text()) if path.is_file() else {}
+
+    @property
     def mass_balance(self) -> dict:
         """The run's final mass balance (summary.json ``mass_balance``: category -> {count, volume_mm3});
         empty for a run that did not record one."""
-        path = self.directory.parent / SUMMARY
-        if not path.is_file():
-            return {}
-        return json.loads(path.read_text()).get("mass_balance") or {}
+        return self.summary.get("mass_balance") or {}
+
+    @property
+    def provenance(self) -> dict:
+        """Software and machine the run started with (summary.json ``provenance``; empty for a run made
+        before powderbed recorded it)."""
+        return self.summary.get("provenance") or {}
+
+    @property
+    def software_changed(self) -> bool:
+        """True when a resumed run finished with another commit or version than it started with."""
+        return bool(self.summary.get("provenance_at_finish"))
 
     @property
     def wall_s(self) -> float:
@@ -235,7 +251,10 @@ def layer_rows(results: StudyResults) -> list[dict]:
     powder_<category>_count and powder_<category>_volume_mm3 are the run's final mass balance
     (powderbed.scenarios.mass_balance; NaN where the run did not record it).
     worker_cpu_s is the CPU time of the layer's last worker process (it includes a resumed
-    simulation's part only since the resume).
+    simulation's part only since the resume). threads, particle_steps_per_s, commit, dirty and cpu
+    are the run's (summary.json; commit and dirty: the source checkout when the run started, empty
+    outside a git checkout); software_changed_on_resume is True when a resumed run finished with
+    other software than it started with (summary.json ``provenance_at_finish`` has it).
     """
     metric_keys: list[str] = []
     for layer in results.layers:
@@ -258,8 +277,22 @@ def layer_rows(results: StudyResults) -> list[dict]:
                     "analysis_wall_s": float(layer.record.get("analysis_wall_s") or math.nan),
                     "wall_s": layer.wall_s,
                     "worker_cpu_s": float(layer.record.get("worker_cpu_s") or math.nan)})
+        row.update(_provenance_columns(layer))
         rows.append(row)
     return rows
+
+
+def _provenance_columns(layer: LayerResult) -> dict:
+    """The run's threads, throughput, source commit (with dirty flag and whether a resume changed it) and CPU."""
+    origin = layer.provenance
+    threads = layer.summary.get("threads")
+    rate = layer.summary.get("particle_steps_per_s")
+    return {"threads": int(threads) if isinstance(threads, (int, float)) else math.nan,
+            "particle_steps_per_s": float(rate) if isinstance(rate, (int, float)) else math.nan,
+            "commit": (origin.get("commit") or "")[:COMMIT_DIGITS],
+            "dirty": "" if origin.get("dirty") is None else bool(origin["dirty"]),
+            "software_changed_on_resume": layer.software_changed,
+            "cpu": origin.get("cpu") or ""}
 
 
 def strip_rows(results: StudyResults) -> list[dict]:
