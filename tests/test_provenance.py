@@ -32,3 +32,29 @@ def test_without_git_the_commit_is_unknown_not_an_error(monkeypatch):
         raise FileNotFoundError("git")
     monkeypatch.setattr(prov.subprocess, "run", no_git)
     assert prov.source_commit() == {"commit": None, "dirty": None}
+
+
+def _git_log(*args: str) -> list[str]:
+    source = Path(prov.__file__).resolve().parent
+    done = subprocess.run(["git", "log", "--format=%H", *args], cwd=source, capture_output=True, text=True)
+    return done.stdout.split() if done.returncode == 0 else []
+
+
+def test_layer_code_changes_lists_the_engine_files_a_commit_touched():
+    engine_commits = _git_log("-n", "1", "--", "engine/forces.py")
+    if not engine_commits:
+        pytest.skip("powderbed is not imported from a full git checkout here")
+    commit = engine_commits[0]
+    parents = _git_log("-n", "1", "--skip", "1", commit)
+    if not parents:
+        pytest.skip("the checkout is too shallow")
+    assert "src/powderbed/engine/forces.py" in prov.layer_code_changes(parents[0], commit)
+    assert prov.layer_code_changes(commit, commit) == []
+    repose_commits = _git_log("-n", "1", "--", "scenarios/repose.py")
+    repose_parent = _git_log("-n", "1", "--skip", "1", repose_commits[0]) if repose_commits else []
+    if repose_parent:  # the repose scenario is not layer code
+        assert "src/powderbed/scenarios/repose.py" not in prov.layer_code_changes(repose_parent[0], repose_commits[0])
+
+
+def test_layer_code_changes_of_an_unknown_commit_is_unknown():
+    assert prov.layer_code_changes("0" * 40, "1" * 40) is None

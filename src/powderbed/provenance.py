@@ -67,3 +67,19 @@ def _static() -> dict:
 def provenance() -> dict:
     """Version, source commit (with a dirty flag), library versions and machine of this process."""
     return {"powderbed_version": __version__, **source_commit(), **_static()}
+
+
+#: the code that computes a spreading layer and its analysis, as git pathspecs relative to powderbed's
+#: package folder: two commits that agree on these give the same layer for the same config and seed
+#: (the study, report, I/O and CLI code only move results; the repose test is another scenario)
+LAYER_CODE = ("engine", "scenarios", "analysis", "lammps", "materials.py", "psd.py", "config.py",
+              ":(exclude)scenarios/repose.py", ":(exclude)scenarios/repose_sweep.py")
+
+
+def layer_code_changes(first: str, other: str) -> list[str] | None:
+    """Files of :data:`LAYER_CODE` that differ between the commits ``first`` and ``other`` (empty: the
+    same layer code), or None when this checkout cannot tell (no git, or a commit it does not hold)."""
+    if first == other:
+        return []
+    changed = _git("diff", "--name-only", first, other, "--", *LAYER_CODE)
+    return None if changed is None else [line for line in changed.splitlines() if line]

@@ -57,3 +57,18 @@ def test_report_groups_layers_by_software_and_names_the_exceptions(tmp_path):
     assert "numba 0.60.0, numpy 2.1.0" in page and f"{CPU} (2 cores)" in page
     assert "Resumed with other software than they started with" in page and "g0_s2." in page
     assert "Not recorded" in page and "g0_s4, g0_s5" in page
+
+
+def test_layer_code_note_says_whether_the_commits_share_the_layer_code(tmp_path, monkeypatch):
+    from powderbed import provenance
+    from powderbed.study.report import _layer_code_html
+
+    results = _results(tmp_path)
+    monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other: [])
+    assert "2 commits made these layers" in _layer_code_html(results) and "is the same in all of them" in _layer_code_html(results)
+    monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other: ["src/powderbed/engine/laws.py"])
+    assert f"differs from {'a' * 12} in: {'b' * 12} (src/powderbed/engine/laws.py)" in _layer_code_html(results)
+    monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other: None)
+    assert f"cannot compare {'b' * 12}" in _layer_code_html(results)
+    one = StudyResults(study_dir=tmp_path, study={}, layers=results.layers[:1])
+    assert _layer_code_html(one) == ""

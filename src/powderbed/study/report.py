@@ -205,6 +205,35 @@ def _engine_text(record: dict) -> str:
     return "powderbed native DEM engine (SPEC.md 2)"
 
 
+def _layer_code_html(results: StudyResults) -> str:
+    """Whether the layers' commits (at start and at a resume's finish) share the code that computes a layer."""
+    from powderbed.provenance import LAYER_CODE, layer_code_changes
+
+    commits = []
+    for layer in results.layers:
+        for origin in (layer.provenance, layer.summary.get("provenance_at_finish") or {}):
+            if origin.get("commit") and origin["commit"] not in commits:
+                commits.append(origin["commit"])
+    if len(commits) < 2:
+        return ""
+    scope = ", ".join(f"<code>{html.escape(path)}</code>" for path in LAYER_CODE if not path.startswith(":"))
+    changes = {other: layer_code_changes(commits[0], other) for other in commits[1:]}
+    unknown = [c[:COMMIT_DIGITS] for c, files in changes.items() if files is None]
+    differing = {c[:COMMIT_DIGITS]: files for c, files in changes.items() if files}
+    text = f"<p>{len(commits)} commits made these layers. "
+    if not unknown and not differing:
+        return text + (f"The code that computes a layer (powderbed's {scope}; the repose scenario aside) is the same in "
+                       "all of them (<code>git diff</code> in this checkout): they differ in the study, report, I/O, "
+                       "CLI or documentation only.</p>")
+    if differing:
+        text += "The code that computes a layer differs from " + html.escape(commits[0][:COMMIT_DIGITS]) + " in: " + "; ".join(
+            f"{html.escape(c)} ({html.escape(', '.join(files))})" for c, files in differing.items()) + ". "
+    if unknown:
+        text += ("This checkout cannot compare " + html.escape(", ".join(unknown))
+                 + " (no git, or commits it does not hold). ")
+    return text + "</p>"
+
+
 def _software_html(results: StudyResults) -> str:
     """Which source commit, library versions and CPU made which layers (summary.json ``provenance``)."""
     groups: dict[tuple, list[str]] = {}
@@ -232,8 +261,9 @@ def _software_html(results: StudyResults) -> str:
     if rows:
         text += _html_table(rows, "software-table")
     if changed:
-        text += ("<p class=\"broken\">Resumed with other software than they started with (summary.json "
+        text += ("<p>Resumed with other software than they started with (summary.json "
                  f"<code>provenance_at_finish</code>): {html.escape(', '.join(changed))}.</p>")
+    text += _layer_code_html(results)
     if unknown:
         text += f"<p>Not recorded (made before powderbed recorded it): {html.escape(', '.join(unknown))}.</p>"
     return text
