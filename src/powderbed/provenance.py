@@ -69,17 +69,22 @@ def provenance() -> dict:
     return {"powderbed_version": __version__, **source_commit(), **_static()}
 
 
-#: the code that computes a spreading layer and its analysis, as git pathspecs relative to powderbed's
-#: package folder: two commits that agree on these give the same layer for the same config and seed
-#: (the study, report, I/O and CLI code only move results; the repose test is another scenario)
-LAYER_CODE = ("engine", "scenarios", "analysis", "lammps", "materials.py", "psd.py", "config.py",
+#: the code that computes a spreading layer and its analysis on the native engine, as git pathspecs
+#: relative to powderbed's package folder: two commits that agree on these give the same layer for the
+#: same config and seed (the study, report, I/O and CLI code only move results; the repose test is
+#: another scenario)
+LAYER_CODE = ("engine", "scenarios", "analysis", "materials.py", "psd.py", "config.py",
               ":(exclude)scenarios/repose.py", ":(exclude)scenarios/repose_sweep.py")
+#: what a layer of the LAMMPS backend depends on besides: the deck
+LAMMPS_CODE = ("lammps",)
 
 
-def layer_code_changes(first: str, other: str) -> list[str] | None:
-    """Files of :data:`LAYER_CODE` that differ between the commits ``first`` and ``other`` (empty: the
-    same layer code), or None when this checkout cannot tell (no git, or a commit it does not hold)."""
+def layer_code_changes(first: str, other: str, engine: str = "native") -> list[str] | None:
+    """Files of :data:`LAYER_CODE` (with ``engine="lammps"`` also :data:`LAMMPS_CODE`) that differ between
+    the commits ``first`` and ``other`` (empty: the same layer code), or None when this checkout cannot
+    tell (no git, or a commit it does not hold)."""
     if first == other:
         return []
-    changed = _git("diff", "--name-only", first, other, "--", *LAYER_CODE)
+    paths = LAYER_CODE + (LAMMPS_CODE if engine == "lammps" else ())
+    changed = _git("diff", "--name-only", first, other, "--", *paths)
     return None if changed is None else [line for line in changed.splitlines() if line]

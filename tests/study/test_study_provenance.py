@@ -64,11 +64,11 @@ def test_layer_code_note_says_whether_the_commits_share_the_layer_code(tmp_path,
     from powderbed.study.report import _layer_code_html
 
     results = _results(tmp_path)
-    monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other: [])
+    monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other, engine: [])
     assert "2 commits made these layers" in _layer_code_html(results) and "is the same in all of them" in _layer_code_html(results)
-    monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other: ["src/powderbed/engine/laws.py"])
+    monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other, engine: ["src/powderbed/engine/laws.py"])
     assert f"differs from {'a' * 12} in: {'b' * 12} (src/powderbed/engine/laws.py)" in _layer_code_html(results)
-    monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other: None)
+    monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other, engine: None)
     assert f"cannot compare {'b' * 12}" in _layer_code_html(results)
     one = StudyResults(study_dir=tmp_path, study={}, layers=results.layers[:1])
     assert _layer_code_html(one) == ""

@@ -207,7 +207,7 @@ def _engine_text(record: dict) -> str:
 
 def _layer_code_html(results: StudyResults) -> str:
     """Whether the layers' commits (at start and at a resume's finish) share the code that computes a layer."""
-    from powderbed.provenance import LAYER_CODE, layer_code_changes
+    from powderbed.provenance import LAMMPS_CODE, LAYER_CODE, layer_code_changes
 
     commits = []
     for layer in results.layers:
@@ -216,8 +216,10 @@ def _layer_code_html(results: StudyResults) -> str:
                 commits.append(origin["commit"])
     if len(commits) < 2:
         return ""
-    scope = ", ".join(f"<code>{html.escape(path)}</code>" for path in LAYER_CODE if not path.startswith(":"))
-    changes = {other: layer_code_changes(commits[0], other) for other in commits[1:]}
+    engine = results.study.get("engine", "native")
+    paths = LAYER_CODE + (LAMMPS_CODE if engine == "lammps" else ())
+    scope = ", ".join(f"<code>{html.escape(path)}</code>" for path in paths if not path.startswith(":"))
+    changes = {other: layer_code_changes(commits[0], other, engine) for other in commits[1:]}
     unknown = [c[:COMMIT_DIGITS] for c, files in changes.items() if files is None]
     differing = {c[:COMMIT_DIGITS]: files for c, files in changes.items() if files}
     text = f"<p>{len(commits)} commits made these layers. "
