@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -172,6 +173,19 @@ def test_study_eta_adds_waiting_layers_at_the_mean_duration_over_the_workers():
     view.finish("a", "done", wall_s=150.0)
     assert view.counts()["done"] == 1
     assert math.isfinite(view.study_eta_s())
+
+
+def test_status_line_names_each_running_layer_with_its_simulated_time_and_eta():
+    view = StudyProgress("t", workers=2, threads=1)
+    for name in ("g0.5_s1", "g0.5_s2", "g0_s1"):
+        view.add(name, 0.0, 0.0, 1)
+    view.start("g0.5_s1", "simulating")
+    view.update("g0.5_s1", {"phase": "spreading", "time_s": 0.5401, "end_time_s": 1.5, "eta_s": 3725.0})
+    line = view.status_line()
+    assert re.fullmatch(r"\d\d:\d\d:\d\d 0 done, 1 running, 2 waiting \| g0.5_s1 spreading t = 0.540/1.5 s "
+                        r"ETA 1h02m \| study ETA .+", line), line
+    view.finish("g0.5_s1", "interrupted")
+    assert "1 interrupted" in view.status_line() and "g0.5_s1" not in view.status_line()
 
 
 def test_study_command_needs_exactly_one_of_a_file_or_quick(tmp_path):

@@ -99,8 +99,8 @@ def study(tmp_path_factory):
     interrupted_output = interrupted.communicate(timeout=120)[0].decode()
     checkpointed = (layers / "g0.25_s1" / "checkpoint.h5").is_file()
 
-    rerun = subprocess.run([*STUDY_COMMAND, str(study_file), "-o", str(out)], capture_output=True, text=True,
-                           timeout=600)
+    rerun = subprocess.run([*STUDY_COMMAND, str(study_file), "-o", str(out), "--status-every", "1"],
+                           capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
     return {"file": study_file, "out": out, "rerun": rerun.stdout, "done_after_kill": done_after_kill,
             "first_record": first_record, "first_final_mtime": first_final_mtime,
@@ -122,6 +122,14 @@ def test_rerun_after_a_kill_completes_only_the_missing_layers(study):
         assert not (out / "layers" / name / "checkpoint.h5").exists()
     # the study ends by printing where its report is
     assert study["rerun"].strip().splitlines()[-1] == f"report: {out / 'report.html'}"
+
+
+def test_a_study_logging_to_a_file_reports_its_progress_in_lines(study):
+    # the output is a pipe, not a terminal: a status line every --status-every seconds
+    lines = re.findall(r"^\d\d:\d\d:\d\d \d+ done, \d+ running, \d+ waiting.*study ETA \S+$", study["rerun"], re.M)
+    assert lines, study["rerun"]
+    assert any(re.search(r"g0(\.25)?_s1 (deposition|spreading|relaxation|simulating|analysing) t = ", line)
+               for line in lines), lines
 
 
 def test_ctrl_c_checkpoints_the_running_layer_and_the_rerun_resumes_it(study):

@@ -23,13 +23,17 @@ import click
               help="MPI ranks per layer, lammps engine (default: cores // workers)")
 @click.option("--force", is_flag=True,
               help="recompute layers whose stored results were made with a different configuration")
+@click.option("--status-every", "status_every_s", type=click.FloatRange(min=1.0), default=600.0, show_default=True,
+              help="seconds between one-line progress reports when the output is not a terminal (a log file)")
 def study(study_file: Path | None, study_dir: Path, quick: bool, workers: int | None, threads: int | None,
-          engine: str | None, ranks: int | None, force: bool) -> None:
+          engine: str | None, ranks: int | None, force: bool, status_every_s: float) -> None:
     """Simulate and analyse every layer of STUDY_FILE (a study TOML, see docs/study.md), then write
     layers.csv, strips.csv, the SPEC 5 figures and report.html into the output directory.
 
     Finished layers are skipped and interrupted ones resume from their checkpoint when the
-    same command is run again.
+    same command is run again. On a terminal the progress is a live table; with the output
+    in a file (nohup, a batch job) a line every --status-every seconds says where each running
+    layer is and when the study should end.
     """
     from rich.console import Console
 
@@ -47,7 +51,7 @@ def study(study_file: Path | None, study_dir: Path, quick: bool, workers: int | 
             plan = plan.with_engine(engine)
         try:
             outcome = run_study(plan, study_dir, workers=workers, threads=threads, ranks=ranks, force=force,
-                                console=console)
+                                console=console, status_every_s=status_every_s)
         except StudyInterrupted as exc:
             console.print(f"[yellow]{exc}[/]")
             raise SystemExit(exc.exit_code) from None

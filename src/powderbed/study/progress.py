@@ -107,6 +107,18 @@ class StudyProgress:
         longest_running = max((layer.eta_s for layer in running), default=0.0)
         return longest_running + waiting * mean / max(self.workers, 1)
 
+    def status_line(self) -> str:
+        """The view in one line, for a log file (no terminal): the counts, each running layer's phase,
+        simulated time and ETA, the study's ETA, and the local clock time."""
+        counts = self.counts()
+        running = [layer for layer in self.layers.values() if layer.state in ("simulating", "analysing")]
+        layers = "; ".join(
+            f"{layer.name} {layer.phase or layer.state} t = {layer.time_s:.3f}/{layer.end_time_s:.3g} s"
+            f" ETA {format_duration(layer.eta_s)}" for layer in running)
+        return (f"{time.strftime('%H:%M:%S')} {counts['done']} done, {counts['running']} running, "
+                f"{counts['waiting']} waiting" + "".join(f", {counts[k]} {k}" for k in ("failed", "interrupted") if counts[k])
+                + (f" | {layers}" if layers else "") + f" | study ETA {format_duration(self.study_eta_s())}")
+
     def __rich__(self) -> Table:
         counts = self.counts()
         elapsed = time.monotonic() - self.started_at

@@ -49,6 +49,8 @@ if TYPE_CHECKING:
 PROGRESS_INTERVAL_S = 0.5
 #: seconds the running layers get to write their checkpoints after Ctrl-C
 INTERRUPT_GRACE_S = 120.0
+#: wall seconds between two one-line progress reports when the output is not a terminal (a log file)
+PLAIN_STATUS_INTERVAL_S = 600.0
 
 
 class StudyError(RuntimeError):
@@ -336,7 +338,7 @@ _CONFLICT_TEXT = {
 
 def run_study(plan: StudyPlan, study_dir: str | os.PathLike, *, workers: int | None = None,
               threads: int | None = None, ranks: int | None = None, force: bool = False,
-              console: Console | None = None) -> dict:
+              console: Console | None = None, status_every_s: float = PLAIN_STATUS_INTERVAL_S) -> dict:
     """Run every layer not yet done, at most ``workers`` at once, with one live progress view.
 
     Args:
@@ -346,6 +348,8 @@ def run_study(plan: StudyPlan, study_dir: str | os.PathLike, *, workers: int | N
             threads for the native engine, MPI ranks per layer for lammps.
         force: recompute layers whose stored config differs from the current one.
         console: where the progress view goes (default: stdout).
+        status_every_s: wall seconds between one-line progress reports when ``console`` is not a
+            terminal (the live view is then not drawn until the end).
 
     Returns:
         {"ran": [...], "skipped": [...], "wall_s": float}.
@@ -390,7 +394,7 @@ def run_study(plan: StudyPlan, study_dir: str | os.PathLike, *, workers: int | N
                  state="skipped" if spec.name in skipped else "waiting")
     started = time.monotonic()
     if tasks:
-        _execute(tasks, n_workers, view, console)
+        _execute(tasks, n_workers, view, console, status_every_s)
     return {"ran": [t.spec.name for t in tasks], "skipped": skipped, "wall_s": time.monotonic() - started}
 
 
@@ -415,8 +419,12 @@ def _allocate_lammps(n_layers: int, cores: int, workers: int | None, ranks: int 
     return n_workers, n_ranks
 
 
-def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, console: Console) -> None:
-    """Start worker processes, follow their messages, and stop cleanly on interruption."""
+def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, console: Console,
+             plain_interval_s: float = PLAIN_STATUS_INTERVAL_S) -> None:
+    """Start worker processes, follow their messages, and stop cleanly on interruption.
+
+    On a terminal the view is live; otherwise (output to a file) a line says where the study stands
+    every ``plain_interval_s`` wall seconds, beside the lines of layers starting and ending."""
     context = mp.get_context("spawn")
     queue = context.Queue()
     # cohesive layers take longest: starting them first shortens the whole study
@@ -430,6 +438,7 @@ def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, consol
         raise KeyboardInterrupt
 
     previous_sigterm = signal.signal(signal.SIGTERM, on_sigterm)
+    last_status = time.monotonic()
 
     def handle(kind: str, name: str, payload: Any) -> None:
         if kind == "progress":
@@ -467,6 +476,9 @@ def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, consol
                         view.start(task.spec.name, "analysing" if task.action == "analyse" else "simulating")
                         live.console.print(f"layer {task.spec.name}: {_ACTION_TEXT[task.action]}")
                     drain(0.25)
+                    if not console.is_terminal and time.monotonic() - last_status >= plain_interval_s:
+                        last_status = time.monotonic()
+                        live.console.print(view.status_line(), highlight=False, soft_wrap=True)
                     for name, process in list(running.items()):
                         if name not in outcomes and not process.is_alive():
                             drain(0.5)
