@@ -13,7 +13,11 @@ loop wall time, LAMMPS's timing breakdown):
   its dynamic near-wall groups);
 - ``no_wall_vdw``: without the walls' van der Waals fixes;
 - ``no_pair_vdw``: without the lepton/sphere overlay (granular jkr alone between particles);
-- ``jkr_only``: neither (what is left: jkr, the granular walls, integration).
+- ``jkr_only``: neither (what is left: jkr, the granular walls, integration);
+- ``trivial_overlay``: the overlay with the expression ``1e-30*r*radi*radj`` instead of SPEC 2.4's
+  (the same variables, next to no arithmetic): what lepton/sphere's machinery costs;
+- ``zero_overlay``: ``pair_style hybrid/overlay granular zero`` with a 1 nm cutoff, a second
+  sub-style that computes nothing: what the hybrid wrapper costs.
 
 The removed parts are physics, so only the deck's rate is a result; the others say what each part costs.
 """
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -35,7 +40,9 @@ from powderbed.config import load_config  # noqa: E402
 from powderbed.lammps import deck as deck_module  # noqa: E402
 from powderbed.scenarios.spreading import generate_powder, time_step  # noqa: E402
 
-VARIANTS = ("deck", "walls_all_atoms", "no_wall_vdw", "no_pair_vdw", "jkr_only")
+VARIANTS = ("deck", "walls_all_atoms", "no_wall_vdw", "no_pair_vdw", "jkr_only", "trivial_overlay", "zero_overlay")
+#: the lepton/sphere expression of ``trivial_overlay``: SPEC's variables, a negligible force
+TRIVIAL_EXPRESSION = "1e-30*r*radi*radj"
 
 
 def _without(deck: str, wall_vdw: bool, pair_vdw: bool) -> str:
@@ -51,6 +58,21 @@ def _without(deck: str, wall_vdw: bool, pair_vdw: bool) -> str:
                 continue
             elif line.startswith("pair_coeff") and " granular " in line:
                 line = line.replace(" granular ", " ", 1)
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
+def _overlay_replaced(deck: str, variant: str) -> str:
+    """The deck with the lepton/sphere overlay's expression trivial, or the overlay replaced by `zero`."""
+    lines = []
+    for line in deck.splitlines():
+        if variant == "trivial_overlay" and line.startswith("pair_coeff") and "lepton/sphere" in line:
+            line = re.sub(r'lepton/sphere "[^"]*"', f'lepton/sphere "{TRIVIAL_EXPRESSION}"', line)
+        elif variant == "zero_overlay":
+            if line.startswith("pair_style hybrid/overlay"):
+                line = "pair_style hybrid/overlay granular zero 1e-9"
+            elif line.startswith("pair_coeff") and "lepton/sphere" in line:
+                line = " ".join(line.split()[:3]) + " zero"
         lines.append(line)
     return "\n".join(lines) + "\n"
 
@@ -76,9 +98,10 @@ def main(argv=None) -> list[dict]:
         for variant in args.variants:
             deck_module.wall_vdw_commands = (
                 (lambda *a, max_radius=None: wall_vdw(*a)) if variant == "walls_all_atoms" else wall_vdw)
-            keep_walls = variant in ("deck", "walls_all_atoms", "no_pair_vdw")
-            keep_pair = variant in ("deck", "walls_all_atoms", "no_wall_vdw")
-            st.build_deck = lambda *a, **k: _without(build(*a, **k), keep_walls, keep_pair)
+            keep_walls = variant in ("deck", "walls_all_atoms", "no_pair_vdw", "trivial_overlay", "zero_overlay")
+            keep_pair = variant in ("deck", "walls_all_atoms", "no_wall_vdw", "trivial_overlay", "zero_overlay")
+            st.build_deck = lambda *a, variant=variant, **k: _overlay_replaced(
+                _without(build(*a, **k), keep_walls, keep_pair), variant)
             r = st.lammps_window(cfg, state, dt, step, args.steps, args.ranks)
             record = {"layer": str(args.layer_dir), "window_start_s": args.at, "steps": args.steps,
                       "ranks": args.ranks, "variant": variant, "particle_steps_per_s": r["particle_steps_per_s"],
