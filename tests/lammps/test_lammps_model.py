@@ -13,7 +13,7 @@ from powderbed import Material
 from powderbed.lammps import LammpsNotAvailable
 from powderbed.lammps.model import (damping_parameter, granular_model, jkr_pulloff_distance, radius_classes,
                                     reduced_mass, required_packages, restitution_sensitivity)
-from powderbed.lammps.probe import force, head_on, run_probe
+from powderbed.lammps.probe import CENTRE, force, head_on, run_probe
 from powderbed.lammps.runtime import require_packages
 
 MATERIAL = Material()
@@ -140,6 +140,24 @@ def test_van_der_waals_tail_beyond_d_max_is_negligible_and_ends_at_the_block_cut
     first, last = CLASSES.wall_groups[0]
     beyond = CLASSES.pair_cutoff(COHESIVE, last, last) - 2 * r + 1e-8
     assert force(COHESIVE, CLASSES, r, r, beyond) == 0.0
+
+
+@pytest.mark.parametrize("gap", [-5e-9, 1e-8, 3e-7])
+def test_a_cohesionless_phase_of_a_cohesive_deck_is_hertz_without_van_der_waals(gap):
+    """preparation.cohesionless_deposition: the overlay stays (pair_style is issued once) with a cutoff of 0,
+    so across a gap there is no force and in contact the Hertz force of the cohesionless material."""
+    positions = [CENTRE, CENTRE + [2 * R50 + gap, 0.0, 0.0]]
+
+    def fx(material, cohesive):
+        rows = run_probe(material, CLASSES, [R50, R50], positions, np.zeros((2, 3)), ["fx[1]"], 1e-12, 0,
+                         cohesive=cohesive)
+        return float(rows[-1, 1])
+
+    assert fx(COHESIVE, cohesive=False) == fx(MATERIAL, cohesive=False)
+    if gap > 0:
+        assert fx(COHESIVE, cohesive=False) == 0.0 and fx(COHESIVE, cohesive=True) > 0.0
+    else:
+        assert fx(COHESIVE, cohesive=False) < 0.0  # repelled: pushed towards -x
 
 
 @pytest.mark.parametrize("wall", ["floor", "blade"])

@@ -113,6 +113,20 @@ def test_resume_continues_from_the_newest_restart_file(tiny_config, tmp_path):
     assert steps[-1] == summary["steps"] and np.all(np.diff(steps) > 0)
 
 
+@pytest.mark.slow
+def test_cohesionless_deposition_runs_the_overlay_at_zero_cutoff_then_switches_cohesion_on(tiny_config, tmp_path):
+    """preparation.cohesionless_deposition on LAMMPS: the deposition's overlay has a cutoff of 0 (no pair
+    evaluated), the spreading phase gets SPEC's van der Waals, and the run goes through the switch."""
+    cfg = tiny_config.with_updates({"material.surface_energy_mJ_m2": 0.5, "preparation.cohesionless_deposition": True,
+                                    "phases.deposition_s": 0.002, "phases.end_time_s": 0.012})
+    summary = run_spreading_lammps(cfg, tmp_path, ranks=1)
+    assert summary["n_particles"] + summary["removed_count"] == summary["n_particles_initial"]
+    deck = (tmp_path / "lammps" / "in.spreading").read_text()
+    deposition, spreading = deck.split("# phase: spreading")
+    assert 'pair_coeff * * lepton/sphere "0*r" 0\n' in deposition and "max(s,0)" not in deposition
+    assert "max(s,0)" in spreading and "jkr" in spreading
+
+
 def test_missing_lammps_names_the_optional_extra(monkeypatch, tiny_config, tmp_path):
     """Without the lammps wheel the error says which extra to install."""
     monkeypatch.setattr(lammps_runtime.util, "find_spec", lambda name: None)

@@ -257,6 +257,10 @@ def vdw_pair_expression(material: Material) -> str:
     return f"-{a6:.10g}*q*(1/(max(s,0)+{d_min:.10g})-min(s,0)*{1 / d_min**2:.10g});s=r-radi-radj;q=radi*radj/(radi+radj)"
 
 
+#: the overlay's expression in a cohesionless phase of a cohesive run (with a cutoff of 0)
+ZERO_OVERLAY = "0*r"
+
+
 def pair_style_command(material: Material, classes: RadiusClasses) -> str:
     """`pair_style granular`, or with cohesive material `hybrid/overlay granular lepton/sphere` (SPEC 2.4).
 
@@ -288,11 +292,15 @@ def pair_coeff_commands(material: Material, classes: RadiusClasses, cohesive: bo
     lines += [f"pair_coeff {k} {l} {sub}{model(k, l)}" for k, l in pairs]
     if not hybrid:
         return lines
+    if not cohesive:
+        # a cutoff of 0 leaves the overlay no pair to evaluate: lepton evaluating "0*r" for every pair in
+        # range made a cohesionless step 2.4x slower than a cohesive one (docs/lammps.md)
+        return lines + [f'pair_coeff * * lepton/sphere "{ZERO_OVERLAY}" 0']
     # lepton parses its expression at every pair_coeff (milliseconds), so the cutoffs go by blocks of
     # types (the wall groups), each block pair with the cutoff of its largest radii: smaller spheres of
     # a block feel the tail a little beyond D_max, up to 2 (R_hi - R) further, where it is below
     # (D_min / D_max)^2 ~ 3e-8 of the contact value
-    expression = vdw_pair_expression(material) if cohesive else "0*r"
+    expression = vdw_pair_expression(material)
     blocks = classes.wall_groups
     if present is not None:
         lines.append(f'pair_coeff * * lepton/sphere "{expression}" {classes.pair_cutoff(material, classes.n, classes.n):.10g}')
