@@ -238,6 +238,27 @@ def test_report_command_rerenders_from_stored_results_only(study, tmp_path):
     assert {p: p.stat().st_mtime_ns for p in copy.glob("layers/*/final.h5")} == finals
 
 
+def test_partial_report_of_a_running_study_covers_the_finished_layers_and_names_the_others(study, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(study["out"], copy)
+    shutil.rmtree(copy / "layers" / "g0_s1" / "analysis")  # as while its simulation still runs
+    refused = CliRunner().invoke(main, ["report", str(copy)])
+    assert refused.exit_code == 2 and "g0_s1" in refused.output and "--partial" in refused.output
+    result = CliRunner().invoke(main, ["report", str(copy), "--partial"])
+    assert result.exit_code == 0, result.output
+    page = (copy / "report.html").read_text()
+    assert "Partial report: 2 of 3 layers have finished. Not yet in the tables, figures and trends: g0_s1." in page
+    with (copy / "layers.csv").open() as handle:
+        assert [row["layer"] for row in csv.DictReader(handle)] == ["g0.25_s1", "g0.5_s1"]
+    assert sorted(p.stem for p in (copy / "figures").glob("*.png")) == sorted(name for name, *_ in FIGURES)
+    both = CliRunner().invoke(main, ["report", str(copy), "--partial", "--export", str(tmp_path / "out")])
+    assert both.exit_code == 2 and "--export copies a finished study" in both.output
+    for layer in ("g0.25_s1", "g0.5_s1"):
+        shutil.rmtree(copy / "layers" / layer / "analysis")
+    nothing = CliRunner().invoke(main, ["report", str(copy), "--partial"])
+    assert nothing.exit_code == 2 and "no layer has finished its analysis yet" in nothing.output
+
+
 def test_exported_results_hold_no_particle_file_and_rerender_the_same_tables(study, tmp_path):
     example = tmp_path / "example"
     example.mkdir()

@@ -271,6 +271,16 @@ def _software_html(results: StudyResults) -> str:
     return text
 
 
+def _unfinished_html(results: StudyResults) -> str:
+    """A warning naming the layers a partial report leaves out (nothing for a complete study)."""
+    if not results.unfinished:
+        return ""
+    total = len(results.layers) + len(results.unfinished)
+    return (f'<p class="broken">Partial report: {len(results.layers)} of {total} layers have finished. Not yet in '
+            f"the tables, figures and trends: {html.escape(', '.join(results.unfinished))}. "
+            "Run <code>powderbed report</code> again when the study has ended.</p>")
+
+
 def write_report(results: StudyResults, figures: list[FigureFile], study_dir: str | Path) -> Path:
     """Write STUDY_DIR/report.html and return its path."""
     study_dir = Path(study_dir)
@@ -304,6 +314,7 @@ def write_report(results: StudyResults, figures: list[FigureFile], study_dir: st
 <h1>{html.escape(record['title'])}</h1>
 <p class="meta">powderbed {html.escape(__version__)} · {html.escape(str(study_dir.resolve()))}</p>
 <h2>Summary</h2>
+{_unfinished_html(results)}
 {summary}
 {fidelity_html(record['base_scenario_toml'])}
 <h2>Layers</h2>
@@ -351,13 +362,16 @@ blade, removed behind x = 0, removed past x = L; every category in layers.csv).<
     return path
 
 
-def build_report(study_dir: str | Path) -> Path:
-    """Tables, figures and report.html of STUDY_DIR from its stored layer results; returns the report path."""
+def build_report(study_dir: str | Path, partial: bool = False) -> Path:
+    """Tables, figures and report.html of STUDY_DIR from its stored layer results; returns the report path.
+
+    ``partial``: from the layers finished so far (a study still running), the report saying which are not.
+    """
     from powderbed.study.figures import render_figures
     from powderbed.study.tables import load_results, write_tables
 
     study_dir = Path(study_dir)
-    results = load_results(study_dir)
+    results = load_results(study_dir, partial=partial)
     write_tables(results, study_dir)
     figures = render_figures(results, study_dir / "figures")
     return write_report(results, figures, study_dir)

@@ -128,11 +128,13 @@ class StudyResults:
         study_dir: the study directory.
         study: study.json (title, texts, options, d_ref, layer list).
         layers: the finished layers.
+        unfinished: layers of the study without a finished analysis (only in a partial load).
     """
 
     study_dir: Path
     study: dict
     layers: list[LayerResult] = field(default_factory=list)
+    unfinished: list[str] = field(default_factory=list)
 
     @property
     def reference_diameter_um(self) -> float:
@@ -197,8 +199,9 @@ def value_label(value) -> str:
     return json.dumps(value) if not isinstance(value, str) else value
 
 
-def load_results(study_dir: str | Path) -> StudyResults:
-    """Read a study's stored results; every layer listed in study.json must be finished."""
+def load_results(study_dir: str | Path, partial: bool = False) -> StudyResults:
+    """Read a study's stored results; every layer listed in study.json must be finished, or with
+    ``partial`` at least one (the others are listed in ``unfinished``)."""
     study_dir = Path(study_dir)
     record_path = study_dir / STUDY_RECORD
     if not record_path.is_file():
@@ -221,13 +224,17 @@ def load_results(study_dir: str | Path) -> StudyResults:
             strips=[_scalars(strip) for strip in metrics["strips"]], directory=analysis,
             swept={key: (entry.get("swept") or {}).get(key) for key in swept_keys},
         ))
-    if missing:
+    if partial and not layers:
+        raise ResultsError(f"{study_dir}: no layer has finished its analysis yet, so there is nothing to report; "
+                           "wait for the first layer of `powderbed study` to finish")
+    if missing and not partial:
         raise ResultsError(f"{study_dir}: layer(s) {', '.join(missing)} have no finished analysis; "
+                           "`powderbed report --partial` reports the finished ones; "
                            "run `powderbed study` on the same study file and directory to complete them")
     # Bo, then the swept keys' values in the order the study lists them, then seed
     order = _series_order(swept_keys)
     layers.sort(key=lambda layer: (layer.bond_number, order.get(layer.series, len(order)), layer.seed))
-    return StudyResults(study_dir=study_dir, study=study, layers=layers)
+    return StudyResults(study_dir=study_dir, study=study, layers=layers, unfinished=missing)
 
 
 def _scalars(metrics: dict) -> dict[str, float]:
