@@ -4,7 +4,7 @@ as a study that was never interrupted (issue 17).
 The layer is cohesive (gamma = 0.5 mJ/m^2), checkpoints come every 0.2 s of wall time, so
 both studies write checkpoints at different, wall-clock-chosen steps; the killed one
 resumes from its last checkpoint. layers.csv and strips.csv must be equal cell by cell,
-except the wall-time and CPU-time columns, and the final particle files bit for bit.
+except the wall-time, CPU-time and throughput columns, and the final particle files bit for bit.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from miniature_study import STUDY_COMMAND, miniature_study
 
 STUDY = miniature_study("resume identical", (0.5,),
                         extra_overrides='"output.checkpoint_interval_wall_s" = 0.2\n')
-TIMING = ("wall", "cpu")
+TIMING = ("wall", "cpu", "steps_per_s")  # timing columns: particle_steps_per_s too
 
 
 def _table(path):
