@@ -31,7 +31,7 @@ TRENDS_TABLE = "trends.csv"
 COMMIT_DIGITS = 12
 #: window statistics whose scatter between seeds and between strips scatter.csv gives
 SCATTER_STATISTICS = ("phi_mean", "phi_gap", "exposed_fraction", "window_fill", "Sa", "Sq", "Ssk", "Sku",
-                      "Qk_std", "Qk_skew", "Qpk_std", "Qpk_skew", "Lambda_mean", "lambda_ml")
+                      "Qk_std", "Qk_skew", "Qpk_std", "Qpk_skew", "E_Lambda", "Lambda_mean", "lambda_ml")
 
 
 class ResultsError(RuntimeError):
