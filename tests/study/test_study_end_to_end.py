@@ -200,6 +200,21 @@ def test_report_embeds_every_figure_and_the_study_parameters(study):
     assert page.count("<tr>") >= 1 + len(GAMMAS)
 
 
+def test_markdown_summary_holds_the_layer_scatter_trend_and_software_tables(study):
+    page = (study["out"] / "summary.md").read_text()
+    assert page.startswith("# miniature study\n") and "- 3 layers: gamma = 0, 0.25, 0.5 mJ/m^2" in page
+    layers = page.split("## Layers")[1].split("##")[0]
+    assert [line.split("|")[1].strip() for line in layers.splitlines() if line.startswith("| g")] == \
+        ["g0_s1", "g0.25_s1", "g0.5_s1"]
+    trends = page.split("## Trends with Bo")[1].split("##")[0]
+    assert re.search(r"^\| phi_mean \| 3 \| 0 → 271 \|", trends, re.M), trends
+    assert "No Bo of this study has 2 seeds." in page
+    software = page.split("## Software and machine")[1]
+    assert (source_commit()["commit"] or "not a git checkout")[:12] in software
+    for name, *_ in FIGURES:
+        assert f"(figures/{name}.png)" in page
+
+
 def test_report_renders_its_figures_in_headless_chromium(study, tmp_path):
     browser = _chromium()
     if browser is None:

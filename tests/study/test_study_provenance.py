@@ -61,14 +61,14 @@ def test_report_groups_layers_by_software_and_names_the_exceptions(tmp_path):
 
 def test_layer_code_note_says_whether_the_commits_share_the_layer_code(tmp_path, monkeypatch):
     from powderbed import provenance
-    from powderbed.study.report import _layer_code_html
+    from powderbed.study.report import layer_code_note
 
     results = _results(tmp_path)
     monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other, engine: [])
-    assert "2 commits made these layers" in _layer_code_html(results) and "is the same in all of them" in _layer_code_html(results)
+    assert "2 commits made these layers" in layer_code_note(results) and "is the same in all of them" in layer_code_note(results)
     monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other, engine: ["src/powderbed/engine/laws.py"])
-    assert f"differs from {'a' * 12} in: {'b' * 12} (src/powderbed/engine/laws.py)" in _layer_code_html(results)
+    assert f"differs from {'a' * 12} in: {'b' * 12} (src/powderbed/engine/laws.py)" in layer_code_note(results)
     monkeypatch.setattr(provenance, "layer_code_changes", lambda first, other, engine: None)
-    assert f"cannot compare {'b' * 12}" in _layer_code_html(results)
+    assert f"cannot compare {'b' * 12}" in layer_code_note(results)
     one = StudyResults(study_dir=tmp_path, study={}, layers=results.layers[:1])
-    assert _layer_code_html(one) == ""
+    assert layer_code_note(one) == ""

@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import html
 import math
+import re
 import time
 from pathlib import Path
 
@@ -73,16 +74,9 @@ def _html_table(rows: list[dict], table_id: str) -> str:
     return f'<div class="scroll"><table id="{table_id}"><thead><tr>{head}</tr></thead><tbody>\n{body}\n</tbody></table></div>'
 
 
-def _scatter_html(results: StudyResults) -> str:
-    """The seed and strip scatter of the window statistics at every Bo with at least 2 seeds."""
+def scatter_table(results: StudyResults) -> list[dict]:
+    """One row per window statistic, one column per Bo with at least 2 seeds: "mean ± seed sd [strip sd]"."""
     rows = [row for row in scatter_rows(results) if row["n_seeds"] >= 2]
-    explanation = ("at each Bo with several seeds, the mean over the seeds ± the standard deviation between "
-                   "them, and in brackets the standard deviation between the strips of one layer (mean over "
-                   "the seeds). With 2 seeds the seed sd is itself uncertain by about 70 %. Every Bo and "
-                   "statistic is in <a href=\"scatter.csv\">scatter.csv</a>.</p>")
-    if not rows:
-        return ("<p>No Bo of this study has 2 seeds (add seeds, e.g. sweep.more_seeds, for the seed scatter). "
-                "How far a window value can be trusted: " + explanation)
     labels: dict[tuple, str] = {}  # (Bo, swept values) -> column heading, in the rows' order
     for row in rows:
         point = (row["bond_number"], *(row.get(key) for key in results.swept_keys))
@@ -99,14 +93,28 @@ def _scatter_html(results: StudyResults) -> str:
             entry[label] = ("-" if row is None or not math.isfinite(row["mean"]) else
                             f"{row['mean']:.4g} ± {row['seed_sd']:.2g} [{row['strip_sd']:.2g}]")
         table.append(entry)
+    return table
+
+
+def _scatter_html(results: StudyResults) -> str:
+    """The seed and strip scatter of the window statistics at every Bo with at least 2 seeds."""
+    table = scatter_table(results)
+    explanation = ("at each Bo with several seeds, the mean over the seeds ± the standard deviation between "
+                   "them, and in brackets the standard deviation between the strips of one layer (mean over "
+                   "the seeds). With 2 seeds the seed sd is itself uncertain by about 70 %. Every Bo and "
+                   "statistic is in <a href=\"scatter.csv\">scatter.csv</a>.</p>")
+    if not table:
+        return ("<p>No Bo of this study has 2 seeds (add seeds, e.g. sweep.more_seeds, for the seed scatter). "
+                "How far a window value can be trusted: " + explanation)
     return "<p>How far a window value can be trusted: " + explanation + _html_table(table, "scatter-table")
 
 
-def _trends_html(results: StudyResults) -> str:
-    """Each window statistic's change with Bo (trends.csv), one row per statistic and series."""
+def trends_table(results: StudyResults) -> list[dict]:
+    """One row per window statistic (and series): Bo and value at both ends, change over the pooled seed sd,
+    slope per 100 Bo ± se, Spearman rho (p); empty with fewer than 3 layers."""
     rows = trend_rows(results)
     if not rows or all(row["n_layers"] < 3 for row in rows):
-        return "<p>Fewer than 3 layers: no trend with Bo to fit.</p>"
+        return []
 
     def number(value, digits=3) -> str:
         return "-" if not math.isfinite(value) else f"{value:.{digits}g}"
@@ -123,6 +131,14 @@ def _trends_html(results: StudyResults) -> str:
             "Spearman ρ (p)": f"{number(row['spearman_rho'], 2)} ({number(row['spearman_p'], 2)})",
         })
         table.append(entry)
+    return table
+
+
+def _trends_html(results: StudyResults) -> str:
+    """Each window statistic's change with Bo (trends.csv), one row per statistic and series."""
+    table = trends_table(results)
+    if not table:
+        return "<p>Fewer than 3 layers: no trend with Bo to fit.</p>"
     intro = ("<p>How each window statistic changes with Bo, from every layer's value (all seeds): the mean "
              "at the lowest and the highest Bo, their difference in units of the pooled seed-to-seed sd "
              "(where some Bo has 2 seeds), a least-squares slope with its standard error, and the rank "
@@ -205,8 +221,9 @@ def _engine_text(record: dict) -> str:
     return "powderbed native DEM engine (SPEC.md 2)"
 
 
-def _layer_code_html(results: StudyResults) -> str:
-    """Whether the layers' commits (at start and at a resume's finish) share the code that computes a layer."""
+def layer_code_note(results: StudyResults) -> str:
+    """Whether the layers' commits (at start and at a resume's finish) share the code that computes a layer:
+    plain text, paths in `backticks` (empty with fewer than 2 commits)."""
     from powderbed.provenance import LAMMPS_CODE, LAYER_CODE, layer_code_changes
 
     commits = []
@@ -218,26 +235,31 @@ def _layer_code_html(results: StudyResults) -> str:
         return ""
     engine = results.study.get("engine", "native")
     paths = LAYER_CODE + (LAMMPS_CODE if engine == "lammps" else ())
-    scope = ", ".join(f"<code>{html.escape(path)}</code>" for path in paths if not path.startswith(":"))
+    scope = ", ".join(f"`{path}`" for path in paths if not path.startswith(":"))
     changes = {other: layer_code_changes(commits[0], other, engine) for other in commits[1:]}
     unknown = [c[:COMMIT_DIGITS] for c, files in changes.items() if files is None]
     differing = {c[:COMMIT_DIGITS]: files for c, files in changes.items() if files}
-    text = f"<p>{len(commits)} commits made these layers. "
+    text = f"{len(commits)} commits made these layers. "
     if not unknown and not differing:
         return text + (f"The code that computes a layer (powderbed's {scope}; the repose scenario aside) is the same in "
-                       "all of them (<code>git diff</code> in this checkout): they differ in the study, report, I/O, "
-                       "CLI or documentation only.</p>")
+                       "all of them (`git diff` in this checkout): they differ in the study, report, I/O, "
+                       "CLI or documentation only.")
     if differing:
-        text += "The code that computes a layer differs from " + html.escape(commits[0][:COMMIT_DIGITS]) + " in: " + "; ".join(
-            f"{html.escape(c)} ({html.escape(', '.join(files))})" for c, files in differing.items()) + ". "
+        text += f"The code that computes a layer differs from {commits[0][:COMMIT_DIGITS]} in: " + "; ".join(
+            f"{c} ({', '.join(files)})" for c, files in differing.items()) + ". "
     if unknown:
-        text += ("This checkout cannot compare " + html.escape(", ".join(unknown))
-                 + " (no git, or commits it does not hold). ")
-    return text + "</p>"
+        text += f"This checkout cannot compare {', '.join(unknown)} (no git, or commits it does not hold). "
+    return text.rstrip()
 
 
-def _software_html(results: StudyResults) -> str:
-    """Which source commit, library versions and CPU made which layers (summary.json ``provenance``)."""
+def _code_spans(text: str) -> str:
+    """Plain text with `backtick` spans as HTML with <code> elements."""
+    return re.sub(r"`([^`]*)`", r"<code>\1</code>", html.escape(text, quote=False))
+
+
+def software_table(results: StudyResults) -> tuple[list[dict], list[str], list[str]]:
+    """(rows: one per commit, dirty flag, versions and CPU with the layers it made; layers resumed with
+    other software; layers without a record) from summary.json ``provenance``."""
     groups: dict[tuple, list[str]] = {}
     unknown, changed = [], []
     for layer in results.layers:
@@ -256,16 +278,26 @@ def _software_html(results: StudyResults) -> str:
              "powderbed": version, "Python": python, "libraries": libraries, "CPU": cpu,
              "layers": ", ".join(names)}
             for (commit, dirty, version, libraries, cpu, python), names in groups.items()]
-    text = ("<p>The software and machine each layer's simulation started with (summary.json "
-            "<code>provenance</code>; the commit of the source checkout and whether it had uncommitted changes). "
-            "Layers made by different commits are comparable when the engine and scenario code are the same in "
-            "both (<code>git diff COMMIT1 COMMIT2 -- src/powderbed/engine src/powderbed/scenarios</code>).</p>")
+    return rows, changed, unknown
+
+
+#: what the software table is, for the report and the Markdown summary
+SOFTWARE_TEXT = ("The software and machine each layer's simulation started with (summary.json `provenance`; the "
+                 "commit of the source checkout and whether it had uncommitted changes).")
+
+
+def _software_html(results: StudyResults) -> str:
+    """Which source commit, library versions and CPU made which layers (summary.json ``provenance``)."""
+    rows, changed, unknown = software_table(results)
+    text = f"<p>{_code_spans(SOFTWARE_TEXT)}</p>"
     if rows:
         text += _html_table(rows, "software-table")
     if changed:
         text += ("<p>Resumed with other software than they started with (summary.json "
                  f"<code>provenance_at_finish</code>): {html.escape(', '.join(changed))}.</p>")
-    text += _layer_code_html(results)
+    note = layer_code_note(results)
+    if note:
+        text += f"<p>{_code_spans(note)}</p>"
     if unknown:
         text += f"<p>Not recorded (made before powderbed recorded it): {html.escape(', '.join(unknown))}.</p>"
     return text
@@ -363,7 +395,8 @@ blade, removed behind x = 0, removed past x = L; every category in layers.csv).<
 
 
 def build_report(study_dir: str | Path, partial: bool = False) -> Path:
-    """Tables, figures and report.html of STUDY_DIR from its stored layer results; returns the report path.
+    """Tables, figures, summary.md and report.html of STUDY_DIR from its stored layer results; returns the
+    report path.
 
     ``partial``: from the layers finished so far (a study still running), the report saying which are not.
     """
@@ -374,4 +407,7 @@ def build_report(study_dir: str | Path, partial: bool = False) -> Path:
     results = load_results(study_dir, partial=partial)
     write_tables(results, study_dir)
     figures = render_figures(results, study_dir / "figures")
+    from powderbed.study.markdown import write_summary  # it builds on this module's tables
+
+    write_summary(results, figures, study_dir)
     return write_report(results, figures, study_dir)
