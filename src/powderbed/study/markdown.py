@@ -56,10 +56,8 @@ def write_summary(results: StudyResults, figures: list[FigureFile], study_dir: s
     """Write STUDY_DIR/summary.md and return its path."""
     study_dir = Path(study_dir)
     record = results.study
-    gammas = sorted({layer.gamma_mJ_m2 for layer in results.layers})
-    bonds = sorted({layer.bond_number for layer in results.layers})
-    seeds = sorted({layer.seed for layer in results.layers})
-    hours = sum(layer.wall_s for layer in results.layers) / 3600.0
+    gammas, bonds, seeds = results.gammas(), list(results.bond_numbers()), results.seeds()
+    hours = results.wall_s / 3600.0
     parts = [f"# {record['title']}\n"]
     if results.unfinished:
         parts.append(f"> **Partial:** {len(results.layers)} of {len(results.layers) + len(results.unfinished)} "

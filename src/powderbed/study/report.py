@@ -317,10 +317,7 @@ def write_report(results: StudyResults, figures: list[FigureFile], study_dir: st
     """Write STUDY_DIR/report.html and return its path."""
     study_dir = Path(study_dir)
     record = results.study
-    gammas = sorted({layer.gamma_mJ_m2 for layer in results.layers})
-    seeds = sorted({layer.seed for layer in results.layers})
-    bonds = sorted({layer.bond_number for layer in results.layers})
-    wall = sum(layer.wall_s for layer in results.layers)
+    gammas, seeds, bonds, wall = results.gammas(), results.seeds(), list(results.bond_numbers()), results.wall_s
     summary = (
         f"<ul><li>{len(results.layers)} layers: gamma = {', '.join(f'{g:.4g}' for g in gammas)} mJ/m²; "
         f"Bo = {', '.join(f'{b:.4g}' for b in bonds)} with d_ref = {results.reference_diameter_um:.4g} µm "

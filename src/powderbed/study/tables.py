@@ -140,6 +140,19 @@ class StudyResults:
     def reference_diameter_um(self) -> float:
         return float(self.study["reference_diameter_um"])
 
+    def gammas(self) -> list[float]:
+        """Distinct surface energies of the study (mJ/m^2), ascending."""
+        return sorted({layer.gamma_mJ_m2 for layer in self.layers})
+
+    def seeds(self) -> list[int]:
+        """Distinct seeds of the study, ascending."""
+        return sorted({layer.seed for layer in self.layers})
+
+    @property
+    def wall_s(self) -> float:
+        """Simulation plus analysis wall time summed over the layers (s)."""
+        return sum(layer.wall_s for layer in self.layers)
+
     @property
     def swept_keys(self) -> dict[str, list]:
         """The other scenario keys the study swept and their values, in the study file's order (empty without)."""
