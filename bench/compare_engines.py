@@ -12,12 +12,25 @@ LAMMPS scaling); with several seeds, a table of each engine's mean and seed-to-s
 
 The analysis window is the first 70 % of the substrate, as 0-7 mm of the 10 mm reference,
 cut into 7 strips. One JSON line per engine run, then the tables.
+
+Two finished studies of the same scenario, one per engine (e.g. the worked example and
+bench/studies/medium_lammps_g0.toml), are compared from their layers.csv without running anything:
+
+    python bench/compare_engines.py --studies runs/medium_study runs/medium_lammps_g0 [--markdown]
+
+For every gamma both studies have and every statistic of METRICS: each engine's mean and
+seed-to-seed sd, and the difference over the pooled seed sd sqrt((sd_native^2 + sd_lammps^2) / 2)
+(|z| <= 1: within the seed scatter; a side with a single seed leaves the other side's sd, NaN
+when neither has 2 seeds).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import math
+import statistics
 from pathlib import Path
 
 import numpy as np
@@ -62,8 +75,65 @@ def run_case(engine: str, cfg, run_dir: Path, ranks: int, reuse: bool) -> dict:
     }
 
 
+def _layers_by_gamma(study_dir: Path) -> dict[float, list[dict]]:
+    """The rows of STUDY_DIR/layers.csv, grouped by gamma (mJ/m^2)."""
+    with (study_dir / "layers.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise SystemExit(f"{study_dir / 'layers.csv'} has no layer")
+    groups: dict[float, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(float(row["gamma_mJ_m2"]), []).append(row)
+    return groups
+
+
+def _mean_sd(rows: list[dict], name: str) -> tuple[float, float, int]:
+    values = [float(row[name]) for row in rows if row.get(name) not in (None, "", "nan")]
+    values = [v for v in values if math.isfinite(v)]
+    if not values:
+        return math.nan, math.nan, 0
+    return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else math.nan, len(values)
+
+
+def compare_studies(native_dir: Path, lammps_dir: Path) -> list[dict]:
+    """One record per gamma both studies have and statistic of METRICS: each engine's mean, seed sd and
+    number of seeds, and the difference over the pooled seed sd (z)."""
+    native, lammps = _layers_by_gamma(native_dir), _layers_by_gamma(lammps_dir)
+    common = sorted(set(native) & set(lammps))
+    if not common:
+        raise SystemExit(f"{native_dir} and {lammps_dir} have no gamma in common "
+                         f"({sorted(native)} and {sorted(lammps)})")
+    records = []
+    for gamma in common:
+        for name in METRICS:
+            n_mean, n_sd, n_seeds = _mean_sd(native[gamma], name)
+            l_mean, l_sd, l_seeds = _mean_sd(lammps[gamma], name)
+            sds = [sd for sd in (n_sd, l_sd) if math.isfinite(sd)]
+            pooled = math.sqrt(statistics.fmean(sd**2 for sd in sds)) if sds else math.nan
+            z = (l_mean - n_mean) / pooled if pooled > 0 else (0.0 if l_mean == n_mean else math.nan)
+            records.append({"gamma_mJ_m2": gamma, "statistic": name, "native_mean": n_mean, "native_sd": n_sd,
+                            "native_seeds": n_seeds, "lammps_mean": l_mean, "lammps_sd": l_sd,
+                            "lammps_seeds": l_seeds, "pooled_seed_sd": pooled, "z": z})
+    return records
+
+
+def _studies_main(native_dir: Path, lammps_dir: Path, markdown: bool) -> None:
+    records = compare_studies(native_dir, lammps_dir)
+    for record in records:
+        print(json.dumps(record))
+    if markdown:
+        print("\n| gamma (mJ/m^2) | statistic | native (mean ± seed sd, seeds) | LAMMPS | z |\n|---|---|---|---|---|")
+        for r in records:
+            print(f"| {r['gamma_mJ_m2']:g} | {r['statistic']} | {r['native_mean']:.4g} ± {r['native_sd']:.2g} "
+                  f"({r['native_seeds']}) | {r['lammps_mean']:.4g} ± {r['lammps_sd']:.2g} ({r['lammps_seeds']}) | "
+                  f"{r['z']:+.1f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--studies", type=Path, nargs=2, metavar=("NATIVE_STUDY", "LAMMPS_STUDY"),
+                        help="compare two finished studies from their layers.csv instead of running")
+    parser.add_argument("--markdown", action="store_true", help="with --studies: also a Markdown table")
     parser.add_argument("--preset", default="quick", help="preset name or scenario TOML (default quick)")
     parser.add_argument("--ranks", type=int, nargs="+", default=[2], help="LAMMPS MPI rank counts to run")
     parser.add_argument("-o", "--output", type=Path, default=Path("runs/compare_engines"), help="parent of the run dirs")
@@ -72,6 +142,9 @@ def main() -> None:
     parser.add_argument("--gamma", type=float, nargs="+", default=[0.0], help="surface energies (mJ/m^2)")
     parser.add_argument("--seed", type=int, nargs="+", default=None, help="seeds (default the preset's)")
     args = parser.parse_args()
+    if args.studies:
+        _studies_main(*args.studies, args.markdown)
+        return
     base = load_config(args.preset)
     rows = []
     for gamma in args.gamma:
