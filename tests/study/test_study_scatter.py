@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from powderbed.study.report import _scatter_html
@@ -67,6 +68,22 @@ def test_trend_of_an_exact_line_is_its_slope_and_a_perfect_rank_correlation():
     assert math.isnan(rows["Sku"]["slope_per_100_bo"]) and rows["Sku"]["n_layers"] == 0
     # Sa = 10 + seed: no Bo dependence, its rank correlation is 0 by symmetry of the seeds
     assert rows["Sa"]["change"] == pytest.approx(0.0)
+
+
+def test_rank_correlation_p_value_is_exact_for_few_points():
+    from scipy import stats
+
+    from powderbed.study.tables import spearman
+    # a perfect order of 3 points: 2 of the 3! pairings reach |rho| = 1
+    assert spearman(np.array([0.0, 1.0, 2.0]), np.array([3.0, 2.0, 1.0])) == pytest.approx((-1.0, 1 / 3))
+    assert spearman(np.arange(5.0), np.arange(5.0) ** 2) == pytest.approx((1.0, 2 / 120))
+    # ties: 2 layers at each end and one between (the worked example's shape), y perfectly ordered
+    x, y = np.array([0.0, 0.0, 50.0, 100.0, 100.0]), np.array([0.6, 0.62, 0.55, 0.5, 0.52])
+    rho, p = spearman(x, y)
+    assert rho == pytest.approx(stats.spearmanr(x, y).statistic)
+    assert 0.0 < p < 0.2
+    many = np.arange(12.0)
+    assert spearman(many, many) == pytest.approx((1.0, stats.spearmanr(many, many).pvalue))  # asymptotic beyond 8
 
 
 def test_report_lists_the_trends_or_says_why_not():

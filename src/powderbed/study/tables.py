@@ -365,6 +365,32 @@ def scatter_rows(results: StudyResults) -> list[dict]:
     return rows
 
 
+#: up to this many points the rank correlation's p-value is exact (all n! pairings), beyond it asymptotic
+EXACT_SPEARMAN_MAX = 8
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Spearman's rank correlation of ``x`` and ``y`` and its two-sided p-value.
+
+    With at most EXACT_SPEARMAN_MAX points the p-value is exact: the share of the n! pairings of
+    the ranks whose |rho| reaches the observed one (ties keep their average ranks). scipy's t
+    approximation, used beyond, gives p = 0 for a perfect correlation of 3 points, whose exact
+    p-value is 1/3."""
+    from scipy import stats
+
+    rho = float(stats.spearmanr(x, y).statistic)
+    n = len(x)
+    if n > EXACT_SPEARMAN_MAX:
+        return rho, float(stats.spearmanr(x, y).pvalue)
+    rx, ry = stats.rankdata(x), stats.rankdata(y)
+    rx, pairings = rx - rx.mean(), np.array(list(itertools.permutations(ry - ry.mean())))
+    scale = np.sqrt(np.sum(rx**2) * np.sum(pairings[0] ** 2))
+    if scale == 0:
+        return rho, math.nan
+    rhos = pairings @ rx / scale
+    return rho, float(np.mean(np.abs(rhos) >= abs(rho) - 1e-12))
+
+
 def trend_rows(results: StudyResults) -> list[dict]:
     """How each statistic of :data:`SCATTER_STATISTICS` changes with Bo, one row per statistic and
     series of the swept keys, from every layer's window value (all seeds):
@@ -372,7 +398,7 @@ def trend_rows(results: StudyResults) -> list[dict]:
     - ``slope_per_100_bo`` and ``slope_se``: least-squares line through the layers' values against
       Bo (scipy.stats.linregress), per 100 Bo, with its standard error from the residuals;
     - ``spearman_rho`` and ``spearman_p``: rank correlation with Bo and its two-sided p-value (a
-      monotonic trend whether or not it is linear);
+      monotonic trend whether or not it is linear; exact up to EXACT_SPEARMAN_MAX layers, :func:`spearman`);
     - ``first`` and ``last``: the mean over the seeds at the lowest and the highest Bo, their
       difference ``change`` and ``change_in_seed_sd``, that difference over the pooled seed sd
       (the seed sds of every Bo with 2 seeds or more, pooled; NaN without such a Bo).
@@ -410,8 +436,8 @@ def trend_rows(results: StudyResults) -> list[dict]:
                 fit = stats.linregress(x, y)
                 row.update(slope_per_100_bo=100.0 * fit.slope, slope_se=100.0 * fit.stderr)
                 if np.ptp(y) > 0:
-                    rho = stats.spearmanr(x, y)
-                    row.update(spearman_rho=float(rho.statistic), spearman_p=float(rho.pvalue))
+                    rho, p_value = spearman(x, y)
+                    row.update(spearman_rho=rho, spearman_p=p_value)
             rows.append(row)
     return rows
 
