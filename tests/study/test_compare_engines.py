@@ -1,6 +1,5 @@
 """bench/compare_engines.py --studies: two engines' layers in units of their pooled seed scatter (issue 16)."""
 
-import csv
 import math
 import sys
 from pathlib import Path
@@ -9,15 +8,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 from compare_engines import METRICS, compare_studies  # noqa: E402
-
-
-def _study(path: Path, rows: list[dict]) -> Path:
-    path.mkdir()
-    with (path / "layers.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    return path
+from layer_tables import study_with_layers as _study  # noqa: E402
 
 
 def test_difference_is_in_units_of_the_pooled_seed_sd_at_the_common_gammas(tmp_path):

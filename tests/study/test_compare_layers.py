@@ -1,6 +1,5 @@
 """bench/compare_layers.py: candidate statistics in units of the reference's seed scatter (issue 18)."""
 
-import csv
 import math
 import sys
 from pathlib import Path
@@ -9,15 +8,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 from compare_layers import compare  # noqa: E402
-
-
-def _study(path: Path, rows: list[dict]) -> Path:
-    path.mkdir()
-    with (path / "layers.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    return path
+from layer_tables import study_with_layers as _study  # noqa: E402
 
 
 def test_z_is_the_difference_in_seed_scatters_and_zero_scatter_counts_only_equal_values(tmp_path):
