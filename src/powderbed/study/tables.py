@@ -378,10 +378,10 @@ def spearman(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     p-value is 1/3."""
     from scipy import stats
 
-    rho = float(stats.spearmanr(x, y).statistic)
-    n = len(x)
-    if n > EXACT_SPEARMAN_MAX:
-        return rho, float(stats.spearmanr(x, y).pvalue)
+    result = stats.spearmanr(x, y)
+    rho = float(result.statistic)
+    if len(x) > EXACT_SPEARMAN_MAX:
+        return rho, float(result.pvalue)
     rx, ry = stats.rankdata(x), stats.rankdata(y)
     rx, pairings = rx - rx.mean(), np.array(list(itertools.permutations(ry - ry.mean())))
     scale = np.sqrt(np.sum(rx**2) * np.sum(pairings[0] ** 2))
