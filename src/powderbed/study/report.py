@@ -239,7 +239,8 @@ def layer_code_note(results: StudyResults) -> str:
     changes = {other: layer_code_changes(commits[0], other, engine) for other in commits[1:]}
     unknown = [c[:COMMIT_DIGITS] for c, files in changes.items() if files is None]
     differing = {c[:COMMIT_DIGITS]: files for c, files in changes.items() if files}
-    text = f"{len(commits)} commits made these layers. "
+    text = (f"{len(commits)} commits made these layers, counting those that finished a resumed layer: "
+            f"{', '.join(c[:COMMIT_DIGITS] for c in commits)}. ")
     if not unknown and not differing:
         return text + (f"The code that computes a layer (powderbed's {scope}; the repose scenario aside) is the same in "
                        "all of them (`git diff` in this checkout): they differ in the study, report, I/O, "
