@@ -29,6 +29,20 @@ def test_unwrapped_coordinates_are_wrapped_into_periodic_axes_only(tmp_path):
         _read(tmp_path, _dump("id xu yu zu radius", ["1 1.25e-3 -0.25e-3 1.5e-3 1e-5"]))
 
 
+def test_shrink_wrapped_faces_enclose_atoms_that_moved_past_them_and_fixed_faces_do_not(tmp_path):
+    # LAMMPS moves a shrink-wrapped face (s, m) only at a neighbour-list rebuild, so a dump between two
+    # rebuilds can show an atom past it (seen: 1.1 um behind x lo of a `boundary m p fm` spreading run)
+    rows = ["1 -0.0154087 2e-4 3e-4 1e-5", "2 1e-3 2e-4 5e-4 1e-5"]
+    frame = _read(tmp_path, _dump("id x y z radius", rows, bounds="mm pp fm",
+                                  box=((-0.0154076, 2.2e-3), (0, 1e-3), (0, 4e-4))))
+    np.testing.assert_array_equal(frame.box.lo, [-0.0154087, 0, 0])
+    np.testing.assert_array_equal(frame.box.hi, [2.2e-3, 1e-3, 5e-4])  # z hi is m: moved out to 5e-4
+    np.testing.assert_array_equal(frame.positions[:, 0], [-0.0154087, 1e-3])
+    # a fixed face (f) is a wall the atom may not pass: still an error
+    with pytest.raises(FormatError, match="outside the box along z"):
+        _read(tmp_path, _dump("id x y z radius", ["1 1e-4 2e-4 -1e-5 1e-5"], bounds="mm pp fm"))
+
+
 def test_scaled_coordinates_use_the_box_origin_and_lengths(tmp_path):
     text = _dump("id xs ys zs diameter", ["1 0.5 0.25 0.1 4e-5"], box=((-1e-3, 1e-3), (0, 2e-3), (1e-3, 2e-3)))
     frame = _read(tmp_path, text)

@@ -4,6 +4,9 @@ Reading: any column order; positions from ``x y z`` (wrapped), ``xu yu zu`` (unw
 back into periodic directions), ``xs ys zs`` or ``xsu ysu zsu`` (scaled by the box); ``radius`` or
 ``diameter``; optional ``id``, ``vx vy vz``, ``omegax omegay omegaz``; other columns (type, fx,
 c_*, element names, ...) are ignored and not parsed. The header's box bounds and periodicity flags (``pp ff pp``) give the Box.
+A shrink-wrapped face (``s`` or ``m``) is moved out to the farthest atom centre beyond it: LAMMPS
+updates such a face only when it rebuilds its neighbour lists, so a dump written in between can
+show an atom slightly outside the box it prints.
 ``ITEM: UNITS`` (dump_modify units yes) sets the unit style (si, cgs, micro, nano) and ``ITEM: TIME``
 (dump_modify time yes) the time; without it the time is NaN (unknown) and the step is in
 ``metadata["timestep"]``. Orthogonal boxes only.
@@ -55,7 +58,8 @@ def _single_value(lines: TextLines, item: str, kind):
         raise lines.error(f"ITEM: {item} must be followed by one {kind.__name__}, found {text.strip()!r}", line) from None
 
 
-def _read_box(lines: TextLines, header_line: int, flags_text: str) -> Box:
+def _read_box(lines: TextLines, header_line: int, flags_text: str) -> tuple[Box, np.ndarray]:
+    """(the box, (3, 2) bool: which faces, lo and hi per axis, are shrink-wrapped: flag s or m)."""
     flags = flags_text.split()
     if len(flags) == 6 and flags[:3] == ["xy", "xz", "yz"]:
         raise lines.error("triclinic boxes are not supported (powderbed boxes are orthogonal)", header_line)
@@ -67,10 +71,27 @@ def _read_box(lines: TextLines, header_line: int, flags_text: str) -> Box:
     rows = [lines.expect("a BOX BOUNDS line (lo hi)") for _ in range(3)]
     bounds = parse_block(lines.path, rows, ["lo", "hi"])
     periodic = [flag == "pp" for flag in flags] if flags else [False, False, False]
+    shrink = np.array([[c in "sm" for c in flag] for flag in flags] if flags else [[False, False]] * 3)
     try:
-        return Box(bounds[:, 0], bounds[:, 1], periodic)
+        return Box(bounds[:, 0], bounds[:, 1], periodic), shrink
     except ValueError as exc:
         raise lines.error(str(exc), rows[0][0]) from None
+
+
+def _enclosing_shrink_wrapped(box: Box, shrink: np.ndarray, columns: dict[str, np.ndarray]) -> Box:
+    """``box`` (file units) with each shrink-wrapped face moved out to the farthest centre beyond it."""
+    lo, hi = np.array(box.lo, dtype=np.float64), np.array(box.hi, dtype=np.float64)
+    for axis, name in enumerate("xyz"):
+        values = columns.get(name)
+        if values is None or not len(values):
+            continue
+        if shrink[axis, 0]:
+            lo[axis] = min(lo[axis], float(np.min(values)))
+        if shrink[axis, 1]:
+            hi[axis] = max(hi[axis], float(np.max(values)))
+    if np.array_equal(lo, box.lo) and np.array_equal(hi, box.hi):
+        return box
+    return Box(lo, hi, box.periodic)
 
 
 def _column_map(lines: TextLines, line: int, names: list[str]) -> dict[str, tuple[int, str]]:
@@ -103,6 +124,7 @@ def _frames(path: Path, units, box: Box | None) -> Iterator[ParticleFrame]:
             timestep = None
             n_atoms = None
             file_box = None
+            shrink = None
             row = lines.next()
             if row is None:
                 return
@@ -123,7 +145,7 @@ def _frames(path: Path, units, box: Box | None) -> Iterator[ParticleFrame]:
                     if n_atoms < 0:
                         raise lines.error(f"NUMBER OF ATOMS must be >= 0, found {n_atoms}", line + 1)
                 elif item.startswith("BOX BOUNDS"):
-                    file_box = _read_box(lines, line, item[len("BOX BOUNDS"):])
+                    file_box, shrink = _read_box(lines, line, item[len("BOX BOUNDS"):])
                 elif item.startswith("ATOMS"):
                     break
                 else:
@@ -153,8 +175,7 @@ def _frames(path: Path, units, box: Box | None) -> Iterator[ParticleFrame]:
             scale = user_scale if user_scale is not None else metres
             if user_scale is not None:
                 seconds = 1.0
-            frame_box_si = Box(file_box.lo * scale, file_box.hi * scale, file_box.periodic)
-            reference = box if box is not None else frame_box_si
+            reference = box if box is not None else Box(file_box.lo * scale, file_box.hi * scale, file_box.periodic)
             columns = {}
             for k, quantity in enumerate(quantities):
                 name = used[quantity][1]
@@ -168,6 +189,8 @@ def _frames(path: Path, units, box: Box | None) -> Iterator[ParticleFrame]:
                         ref_lo, ref_length = reference.lo[axis] / scale, reference.lengths[axis] / scale
                         values = ref_lo + np.mod(values - ref_lo, ref_length)
                 columns[quantity] = values
+            file_box = _enclosing_shrink_wrapped(file_box, shrink, columns)
+            frame_box_si = Box(file_box.lo * scale, file_box.hi * scale, file_box.periodic)
             if "id" in used:
                 columns["id"] = parse_integers(path, rows, used["id"][0], "id")
             metadata = {
