@@ -70,14 +70,17 @@ def test_converted_layer_on_two_ranks(tiny_run, tiny_config):
 
 
 def test_final_mass_balance_counts_every_particle_once(tiny_run):
-    """The summary's mass balance: the particles LAMMPS deleted left past x = L, the rest are classified."""
+    """The summary's mass balance: the particles LAMMPS deleted left past x = L, the rest are classified;
+    removed_count, as natively, is every particle beyond a removal bound (final.h5 leaves them out)."""
     from powderbed.scenarios.mass_balance import CATEGORIES
 
     run_dir, summary, _ = tiny_run
     balance = summary["mass_balance"]
     assert sum(balance[c]["count"] for c in CATEGORIES) == summary["n_particles_initial"]
     assert balance["total"]["volume_mm3"] == pytest.approx(summary["psd_sample"]["solid_volume_mm3"], rel=1e-9)
-    assert balance["removed_x_max"]["count"] >= summary["removed_count"]
+    removed = sum(balance[c]["count"] for c in CATEGORIES if c.startswith("removed"))
+    assert removed == summary["removed_count"] == summary["n_particles_initial"] - summary["n_particles"]
+    assert balance["layer"]["count"] + balance["under_blade"]["count"] + balance["heap"]["count"] == summary["n_particles"]
     assert balance["layer"]["count"] > 0 and balance["removed_z_min"]["count"] == 0
 
 
@@ -87,7 +90,8 @@ def test_progress_and_log_follow_thermo_output(tiny_run, tiny_config):
     last = updates[-1]
     assert last["phase"] == "relaxation" and last["step"] == summary["steps"]
     assert last["blade_x_m"] == pytest.approx(summary["blade_x_final_mm"] * 1e-3, rel=1e-6)
-    assert last["n_particles"] == summary["n_particles"]
+    # LAMMPS's atom count also holds the powder that fell off behind x = 0 onto its infinite floor
+    assert last["n_particles"] == summary["n_particles"] + summary["mass_balance"]["removed_x_min"]["count"]
     with (run_dir / "log.csv").open(newline="") as f:
         steps = [int(row["step"]) for row in csv.DictReader(f)]
     assert steps[0] == 0 and steps[-1] == summary["steps"] and np.all(np.diff(steps) > 0)
@@ -191,3 +195,30 @@ def test_a_dump_between_two_deletions_leaves_out_the_particles_past_the_substrat
     read = read_lammps_dump(tmp_path / "snap.lammpstrj", plan)
     assert read.ids.tolist() == [0, 1]
     read.validate()  # inside the native box [0, L]
+
+
+def test_a_dump_leaves_out_the_powder_that_fell_off_behind_the_substrate_as_the_native_engine_removes_it(
+        tiny_config, tmp_path):
+    # the deck's floor is an infinite plane: powder that fell off behind x = 0 stays in the LAMMPS run
+    # (seen: 270 of 932 quick-preset particles at gamma = 0, one at x = -15 mm); natively it is removed
+    # at x = 0, so final.h5 leaves it out and only the mass balance (keep_removed) counts it
+    from powderbed.io import Box, ParticleFrame, write_frame
+    from powderbed.lammps.run import read_lammps_dump
+
+    radii, _ = generate_powder(tiny_config, np.random.default_rng(tiny_config.seed))
+    plan = plan_from_config(tiny_config, radii, time_step(tiny_config, radii))
+    below = -plan.max_diameter - 1e-6
+    frame = ParticleFrame(positions=[[0.2e-3, 0.1e-3, 30e-6], [-15e-3, 0.1e-3, 20e-6], [-1e-6, 0.1e-3, 20e-6],
+                                     [0.3e-3, 0.1e-3, below]],
+                          radii=[20e-6] * 4, ids=[1, 2, 3, 4],
+                          box=Box(lo=(-16e-3, 0.0, -1e-3), hi=(plan.length, plan.width, 1e-3),
+                                  periodic=(False, True, False)))
+    write_frame(frame, tmp_path / "final.lammpstrj", format="lammps")
+    read = read_lammps_dump(tmp_path / "final.lammpstrj", plan)
+    assert read.ids.tolist() == [0]
+    assert tuple(read.box.lo) == (0.0, 0.0, 0.0)
+    read.validate()
+    kept = read_lammps_dump(tmp_path / "final.lammpstrj", plan, keep_removed=True)
+    assert kept.ids.tolist() == [0, 1, 2, 3]
+    assert kept.box.lo[0] == -15e-3 - 20e-6 and kept.box.lo[2] == below
+    kept.validate()

@@ -133,19 +133,23 @@ class _ThermoMonitor:
         return float(np.sum(np.diff(steps) * 0.5 * (counts[1:] + counts[:-1])))
 
 
-def read_lammps_dump(path: Path, plan: SpreadingPlan) -> ParticleFrame:
+def read_lammps_dump(path: Path, plan: SpreadingPlan, keep_removed: bool = False) -> ParticleFrame:
     """A LAMMPS dump of the run as a ParticleFrame in the scenario's box, ids 0..N-1 as in the initial powder.
 
-    The box is the native one, [0, L] x [0, W) x [0, domain top], extended behind x = 0 if
-    particles went under the resting blade during deposition. Particles whose centre is past
-    x = L are left out: `fix evaporate` deletes them only every REMOVAL_EVERY steps, so a dump
-    between two deletions can hold a few (the native engine removes them at once); they count
-    as removed past x = L.
+    The box is the native one, [0, L] x [0, W) x [0, domain top] (x lo lower where a sphere
+    reaches behind x = 0). Particles outside the native
+    engine's removal bounds (centre behind x = 0, past x = L or below z = -2 R_max) are left out, as
+    the native engine removes them at once: `fix evaporate` deletes them past x = L only every
+    REMOVAL_EVERY steps, and the deck's floor is an infinite plane, so powder that fell off behind
+    x = 0 stays in the LAMMPS run (docs/lammps.md). ``keep_removed``: keep the particles behind
+    x = 0 and below the floor, in a box extended to them (for the final mass balance).
     """
     frame = read_frame(path, format="lammps")
-    beyond = frame.positions[:, 0] > plan.length
-    if beyond.any():
-        keep = ~beyond
+    outside = frame.positions[:, 0] > plan.length
+    if not keep_removed:
+        outside |= (frame.positions[:, 0] < 0.0) | (frame.positions[:, 2] < -plan.max_diameter)
+    if outside.any():
+        keep = ~outside
         frame = ParticleFrame(positions=frame.positions[keep], radii=frame.radii[keep], box=frame.box,
                               ids=frame.ids[keep],
                               velocities=None if frame.velocities is None else frame.velocities[keep],
@@ -153,11 +157,13 @@ def read_lammps_dump(path: Path, plan: SpreadingPlan) -> ParticleFrame:
                               else frame.angular_velocities[keep], time=frame.time, metadata=frame.metadata)
     frame.ids = frame.ids - 1
     frame.positions[:, 1] %= plan.width  # LAMMPS may print y = W for a particle on the periodic face
-    lo_x, top = 0.0, plan.domain_height
+    lo = np.array([0.0, 0.0, 0.0])
+    top = plan.domain_height
     if len(frame):
-        lo_x = min(lo_x, float(np.min(frame.positions[:, 0] - frame.radii)))
+        lo[0] = min(0.0, float(np.min(frame.positions[:, 0] - frame.radii)))
+        lo[2] = min(0.0, float(np.min(frame.positions[:, 2])))  # 0 unless a centre is below the floor
         top = max(top, float(np.max(frame.positions[:, 2] + frame.radii)))
-    frame.box = Box(lo=(lo_x, 0.0, 0.0), hi=(plan.length, plan.width, top), periodic=(False, True, False))
+    frame.box = Box(lo=tuple(lo), hi=(plan.length, plan.width, top), periodic=(False, True, False))
     return frame
 
 
@@ -298,8 +304,8 @@ def _final_balance(cfg: ScenarioConfig, plan: SpreadingPlan, frame: ParticleFram
     """The mass balance of the final state (powderbed.scenarios.mass_balance).
 
     LAMMPS deletes particles only past x = L (fix evaporate), so every particle missing from the
-    final dump left there; particles behind x = 0 or below the substrate are still in the dump and
-    are classified by the native engine's removal bounds.  (Over time the balance is not in
+    final dump left there; particles behind x = 0 or below the substrate are still in the dump
+    (``frame`` read with ``keep_removed``) and are classified by the native engine's removal bounds.  (Over time the balance is not in
     log.csv: that needs per-region atom counts in the thermo output.)
     """
     held_volume = float(np.sum(4.0 / 3.0 * np.pi * frame.radii**3))
@@ -311,6 +317,8 @@ def _final_balance(cfg: ScenarioConfig, plan: SpreadingPlan, frame: ParticleFram
 def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run: RunDir, metadata: dict, wall: float,
             monitor: _ThermoMonitor, version: str, ranks: int) -> dict:
     run_dir = run.path
+    balance = _final_balance(cfg, plan, read_lammps_dump(run_dir / FINAL_DUMP, plan, keep_removed=True),
+                             metadata["psd_sample"])
     frame = read_lammps_dump(run_dir / FINAL_DUMP, plan)
     n_initial = metadata["psd_sample"]["count"]
     engine = {
@@ -331,5 +339,5 @@ def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run: RunDir, metadata: dic
                           dt=plan.dt, wall_s=wall, particle_steps=monitor.particle_steps(),
                           blade_x_m=plan.blade_front(plan.end_step * plan.dt), threads=ranks,
                           files={"lammps_deck": DECK_FILE, "lammps_log": "lammps/log.lammps"},
-                          mass_balance=_final_balance(cfg, plan, frame, metadata["psd_sample"]).to_dict(), **engine)
+                          mass_balance=balance.to_dict(), **engine)
     return run.write_summary(summary)
