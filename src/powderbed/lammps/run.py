@@ -144,19 +144,32 @@ def read_lammps_dump(path: Path, plan: SpreadingPlan, keep_removed: bool = False
     x = 0 stays in the LAMMPS run (docs/lammps.md). ``keep_removed``: keep the particles behind
     x = 0 and below the floor, in a box extended to them (for the final mass balance).
     """
-    frame = read_frame(path, format="lammps")
-    outside = frame.positions[:, 0] > plan.length
-    if not keep_removed:
-        outside |= (frame.positions[:, 0] < 0.0) | (frame.positions[:, 2] < -plan.max_diameter)
-    if outside.any():
-        keep = ~outside
-        frame = ParticleFrame(positions=frame.positions[keep], radii=frame.radii[keep], box=frame.box,
-                              ids=frame.ids[keep],
-                              velocities=None if frame.velocities is None else frame.velocities[keep],
-                              angular_velocities=None if frame.angular_velocities is None
-                              else frame.angular_velocities[keep], time=frame.time, metadata=frame.metadata)
+    frame = _subset(read_frame(path, format="lammps"), lambda positions: positions[:, 0] <= plan.length)
     frame.ids = frame.ids - 1
     frame.positions[:, 1] %= plan.width  # LAMMPS may print y = W for a particle on the periodic face
+    return _in_native_box(frame, plan) if keep_removed else without_removed(frame, plan)
+
+
+def without_removed(frame: ParticleFrame, plan: SpreadingPlan) -> ParticleFrame:
+    """``frame`` (read with ``keep_removed``) without the particles behind x = 0 or below z = -2 R_max."""
+    return _in_native_box(_subset(frame, lambda positions: (positions[:, 0] >= 0.0)
+                                  & (positions[:, 2] >= -plan.max_diameter)), plan)
+
+
+def _subset(frame: ParticleFrame, inside) -> ParticleFrame:
+    """``frame`` with the particles whose positions satisfy ``inside(positions)`` (itself if all do)."""
+    keep = inside(frame.positions)
+    if keep.all():
+        return frame
+    return ParticleFrame(positions=frame.positions[keep], radii=frame.radii[keep], box=frame.box, ids=frame.ids[keep],
+                         velocities=None if frame.velocities is None else frame.velocities[keep],
+                         angular_velocities=None if frame.angular_velocities is None
+                         else frame.angular_velocities[keep], time=frame.time, metadata=frame.metadata)
+
+
+def _in_native_box(frame: ParticleFrame, plan: SpreadingPlan) -> ParticleFrame:
+    """``frame`` in the box [0, L] x [0, W) x [0, domain top], lowered where a sphere reaches behind x = 0
+    or a centre lies below the floor, raised to the highest sphere."""
     lo = np.array([0.0, 0.0, 0.0])
     top = plan.domain_height
     if len(frame):
@@ -317,9 +330,9 @@ def _final_balance(cfg: ScenarioConfig, plan: SpreadingPlan, frame: ParticleFram
 def _finish(cfg: ScenarioConfig, plan: SpreadingPlan, run: RunDir, metadata: dict, wall: float,
             monitor: _ThermoMonitor, version: str, ranks: int) -> dict:
     run_dir = run.path
-    balance = _final_balance(cfg, plan, read_lammps_dump(run_dir / FINAL_DUMP, plan, keep_removed=True),
-                             metadata["psd_sample"])
-    frame = read_lammps_dump(run_dir / FINAL_DUMP, plan)
+    held = read_lammps_dump(run_dir / FINAL_DUMP, plan, keep_removed=True)
+    balance = _final_balance(cfg, plan, held, metadata["psd_sample"])
+    frame = without_removed(held, plan)
     n_initial = metadata["psd_sample"]["count"]
     engine = {
         "engine": "lammps", "lammps_version": version, "ranks": ranks,
