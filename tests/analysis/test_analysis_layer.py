@@ -198,6 +198,22 @@ def test_analyze_command_writes_results_and_rejects_bad_windows(layer, tmp_path)
     assert bad.exit_code == 2 and "--grid-um" in bad.output
 
 
+def test_an_unrecognised_file_names_the_format_flag_that_analyze_takes(layer, tmp_path):
+    """The reader's message names --from; analyze takes it (and --format) as convert does."""
+    path = tmp_path / "layer.h5"
+    write_frame(layer, path)
+    runner = CliRunner()
+    args = ["analyze", str(path), "-o", str(tmp_path / "a"), "--window-x-mm", "0.2", "1.2", "--grid-um", "2",
+            "--no-figures"]
+    text = tmp_path / "notes.md"
+    text.write_text("not particles\n")
+    bad = runner.invoke(main, ["analyze", str(text), "-o", str(tmp_path / "b")])
+    assert bad.exit_code == 2 and "--from" in bad.output and "Traceback" not in bad.output
+    for flag in ("--from", "--format"):
+        good = runner.invoke(main, args + [flag, "hdf5", "--force"])
+        assert good.exit_code == 0, good.output
+
+
 def test_analyze_command_takes_window_and_strips_from_the_recorded_spreading_run(layer, tmp_path):
     """Without --window-x-mm the output of a spreading run is analysed as a study does it:
     window (0, 0.7 L) and strips of L / 10 for the run's slice length L (here 1.4 mm)."""
