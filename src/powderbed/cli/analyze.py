@@ -21,8 +21,7 @@ def _options_error(exc: ValidationError) -> str:
 @click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Folder for metrics.json/csv, strips.csv, distributions.npz, height_map.npz, figures/.")
 @click.option("--from", "--format", "file_format", default=None,
-              help="Input format, as `convert --from` takes it: hdf5, lammps, mercurydpm, yade, xyz, table, vtk "
-                   "(default: detected from the file).")
+              help="Input format, the names `convert --from` takes (default: detected from the file).")
 @click.option("--units", default=None,
               help="Length unit of the file: m, mm, um, ... or metres per unit "
                    "(default: as the file declares, else m).")
