@@ -251,6 +251,13 @@ def test_report_command_rerenders_from_stored_results_only(study, tmp_path):
     assert (copy / "report.html").is_file() and (copy / "layers.csv").is_file()
     assert sorted(p.stem for p in (copy / "figures").glob("*.png")) == sorted(name for name, *_ in FIGURES)
     assert {p: p.stat().st_mtime_ns for p in copy.glob("layers/*/final.h5")} == finals
+    # the re-rendered figures are byte for byte the study's own (no date, fixed SVG ids): a committed
+    # study re-rendered in place leaves its figures unchanged
+    for name, *_ in FIGURES:
+        for suffix in (".png", ".svg"):
+            assert (copy / "figures" / f"{name}{suffix}").read_bytes() == \
+                (study["out"] / "figures" / f"{name}{suffix}").read_bytes(), name + suffix
+    assert not list((copy / "figures").glob(".*.tmp"))  # written atomically, no temporary left
 
 
 def test_partial_report_of_a_running_study_covers_the_finished_layers_and_names_the_others(study, tmp_path):

@@ -30,6 +30,7 @@ from matplotlib.colors import Normalize, TwoSlopeNorm  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from powderbed.analysis.profile import WINDOW_FILL_WARNING  # noqa: E402
+from powderbed.atomic import write_bytes  # noqa: E402
 from powderbed.scenarios.mass_balance import CATEGORIES  # noqa: E402
 from powderbed.study.evolution import read_mass_balance, read_profiles  # noqa: E402
 from powderbed.study.tables import LayerResult, StudyResults, swept_text  # noqa: E402
@@ -531,13 +532,14 @@ def render_figures(results: StudyResults, out_dir: str | Path) -> list[FigureFil
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    with plt.rc_context({"svg.fonttype": "none", "font.size": 9}):
+    # a fixed hash salt and no date make the SVGs byte-identical when the same tables are re-rendered
+    with plt.rc_context({"svg.fonttype": "none", "font.size": 9, "svg.hashsalt": "powderbed"}):
         for name, title, caption, function in FIGURES:
             fig = function(results)
             fig.suptitle(title, fontsize=11)
             png, svg = out_dir / f"{name}.png", out_dir / f"{name}.svg"
-            fig.savefig(png, dpi=PNG_DPI)
-            fig.savefig(svg)
+            write_bytes(png, lambda fh: fig.savefig(fh, format="png", dpi=PNG_DPI))
+            write_bytes(svg, lambda fh: fig.savefig(fh, format="svg", metadata={"Date": None}))
             plt.close(fig)
             written.append(FigureFile(name, title, caption, png, svg))
     return written
