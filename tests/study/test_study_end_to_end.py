@@ -314,6 +314,21 @@ def test_exported_height_map_is_the_block_mean_of_the_full_one(tmp_path):
         assert data["z_m"][0, 0] == pytest.approx(np.mean([1.0, 5.0, 6.0]))  # the NaN left out
         assert data["z_m"][2, 1] == pytest.approx(np.mean([22.0, 23.0, 27.0, 28.0]))
     assert reduced_height_map(tmp_path / "full.npz", tmp_path / "same.npz", max_points=35) == 1
+    # a reduced map reduced again (an exported folder exported again) records the factor from the full grid
+    assert reduced_height_map(tmp_path / "small.npz", tmp_path / "smaller.npz", max_points=1) == 2
+    with np.load(tmp_path / "smaller.npz") as data:
+        assert data["z_m"].shape == (1, 1) and float(data["dx_m"]) == 4e-6 and int(data["reduced_by"]) == 4
+    assert reduced_height_map(tmp_path / "small.npz", tmp_path / "copy.npz", max_points=35) == 1
+    with np.load(tmp_path / "copy.npz") as data:
+        assert int(data["reduced_by"]) == 2 and data["z_m"].shape == (3, 2)
+
+
+def test_an_exported_folder_exports_again(study, tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert CliRunner().invoke(main, ["report", str(study["out"]), "--export", str(first)]).exit_code == 0
+    result = CliRunner().invoke(main, ["report", str(first), "--export", str(second)])
+    assert result.exit_code == 0, result.output
+    assert (second / "layers.csv").read_text() == (first / "layers.csv").read_text()
 
 
 def test_export_onto_the_study_itself_is_refused(study):

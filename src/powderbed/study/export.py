@@ -38,10 +38,12 @@ def reduced_height_map(source: Path, target: Path, max_points: int = MAX_MAP_POI
     leaves at most ``max_points`` grid points; returns the factor (1: copied unchanged).
 
     Trailing grid points that do not fill a block are dropped (less than factor x dx at the
-    window's end and across the width); ``reduced_by`` in the file records the factor."""
+    window's end and across the width); ``reduced_by`` in the file records the factor relative to
+    the analysis grid, so a map already reduced (an exported folder exported again) records both."""
     with np.load(source) as data:
         z = data["z_m"]
-        fields = {key: data[key] for key in data.files if key != "z_m"}
+        fields = {key: data[key] for key in data.files if key not in ("z_m", "reduced_by")}
+        earlier = int(data["reduced_by"]) if "reduced_by" in data.files else 1
     factor = max(1, math.floor(math.sqrt(z.size / max_points)))  # the trimmed blocks may allow less than ceil
     while (z.shape[0] // factor) * (z.shape[1] // factor) > max_points:
         factor += 1
@@ -53,7 +55,7 @@ def reduced_height_map(source: Path, target: Path, max_points: int = MAX_MAP_POI
             z = np.nanmean(blocks, axis=(1, 3)).astype(np.float32)
         fields["dx_m"] = np.float64(fields["dx_m"]) * factor
         fields["dy_m"] = np.float64(fields["dy_m"]) * factor
-    write_bytes(target, lambda fh: np.savez_compressed(fh, z_m=z, reduced_by=np.int64(factor), **fields))
+    write_bytes(target, lambda fh: np.savez_compressed(fh, z_m=z, reduced_by=np.int64(earlier * factor), **fields))
     return factor
 
 
