@@ -157,6 +157,15 @@ def main(argv=None) -> list[dict]:
     return records
 
 
+def fidelity_records(records: list[dict], name: str) -> list[dict]:
+    """The records of candidate ``name`` as fidelity.json stores them, at the gammas it has layers at
+    (a reference may have more, e.g. a whole sweep)."""
+    keep = ("gamma_mJ_m2", "statistic", "reference_mean", "reference_values", "scatter", "scatter_kind")
+    compared = {r["gamma_mJ_m2"] for r in records if math.isfinite(r[name])}
+    return [{**{k: r[k] for k in keep}, "preset": r[name], "z": r[f"{name}_z"]} for r in records
+            if r["gamma_mJ_m2"] in compared]
+
+
 def write_fidelity(preset: str, records: list[dict], name: str, summary: str, commands: list[str]) -> Path:
     """Store the comparison of preset ``preset`` (candidate ``name``) in the packaged fidelity.json."""
     import subprocess
@@ -168,11 +177,10 @@ def write_fidelity(preset: str, records: list[dict], name: str, summary: str, co
     data = json.loads(path.read_text()) if path.exists() else {"presets": {}}
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                             cwd=path.parent).stdout.strip()
-    keep = ("gamma_mJ_m2", "statistic", "reference_mean", "reference_values", "scatter", "scatter_kind")
     data["presets"][preset] = {
         "summary": summary, "commands": commands,
         "made_with": f"powderbed {powderbed.__version__}, commit {commit or 'unknown'}",
-        "records": [{**{k: r[k] for k in keep}, "preset": r[name], "z": r[f"{name}_z"]} for r in records],
+        "records": fidelity_records(records, name),
     }
     atomic.write_text(path, json.dumps(data, indent=1, allow_nan=True) + "\n")
     print(f"written: {path}")

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-from compare_layers import compare  # noqa: E402
+from compare_layers import compare, fidelity_records  # noqa: E402
 from layer_tables import study_with_layers as _study  # noqa: E402
 
 
@@ -34,3 +34,14 @@ def test_scatter_from_the_candidate_seeds_for_a_single_reference_layer(tmp_path)
     assert phi["medium_z"] == pytest.approx((0.047 - 0.074) / (0.012 / math.sqrt(2)))
     with pytest.raises(SystemExit):
         compare([wide], {"a": [medium], "b": [medium]}, scatter_from_candidate=True)
+
+
+def test_fidelity_keeps_only_the_gammas_the_preset_has_layers_at(tmp_path):
+    sweep = [_study(tmp_path / "s1", [{"gamma_mJ_m2": 0.0, "phi_mean": 0.57}, {"gamma_mJ_m2": 0.1, "phi_mean": 0.4}]),
+             _study(tmp_path / "s2", [{"gamma_mJ_m2": 0.0, "phi_mean": 0.59}, {"gamma_mJ_m2": 0.1, "phi_mean": 0.3}])]
+    quick = _study(tmp_path / "q", [{"gamma_mJ_m2": 0.0, "phi_mean": 0.40}])
+    records = compare(sweep, {"quick": [quick]})
+    assert sorted({r["gamma_mJ_m2"] for r in records}) == [0.0, 0.1]
+    (phi,) = fidelity_records(records, "quick")
+    assert phi["gamma_mJ_m2"] == 0.0 and phi["preset"] == pytest.approx(0.40)
+    assert phi["z"] == pytest.approx((0.40 - 0.58) / (0.02 / math.sqrt(2)))
