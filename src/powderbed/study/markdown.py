@@ -75,7 +75,8 @@ def write_summary(results: StudyResults, figures: list[FigureFile], study_dir: s
     scatter = scatter_table(results)
     parts.append("## Scatter between seeds and between strips\n\n"
                  + ("At each Bo with 2 seeds or more: mean over the seeds ± the sd between them [the sd between the "
-                    "strips of one layer].\n\n" + markdown_table(scatter) if scatter else
+                    "strips of one layer]. With 2 seeds the sd is itself uncertain by about 70 %.\n\n"
+                    + markdown_table(scatter) if scatter else
                     "No Bo of this study has 2 seeds.\n"))
     trends = trends_table(results)
     parts.append("## Trends with Bo\n\n"

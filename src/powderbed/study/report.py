@@ -101,7 +101,8 @@ def _scatter_html(results: StudyResults) -> str:
     table = scatter_table(results)
     explanation = ("at each Bo with several seeds, the mean over the seeds ± the standard deviation between "
                    "them, and in brackets the standard deviation between the strips of one layer (mean over "
-                   "the seeds). With 2 seeds the seed sd is itself uncertain by about 70 %. Every Bo and "
+                   "the seeds). With 2 seeds the seed sd is itself uncertain by about 70 %, and a pair that happens to "
+                   "agree closely can understate it several times (docs/validation.md). Every Bo and "
                    "statistic is in <a href=\"scatter.csv\">scatter.csv</a>.</p>")
     if not table:
         return ("<p>No Bo of this study has 2 seeds (add seeds, e.g. sweep.more_seeds, for the seed scatter). "
