@@ -17,6 +17,8 @@ Two finished studies of the same scenario, one per engine (e.g. the worked examp
 bench/studies/medium_lammps_g0.toml), are compared from their layers.csv without running anything:
 
     python bench/compare_engines.py --studies runs/medium_study runs/medium_lammps_g0 [--markdown]
+    python bench/compare_engines.py --studies runs/medium_study,runs/reference_w025_s1,runs/reference_w025_s2 \
+        runs/medium_lammps_g0   # the native side pooled over four dry runs
 
 For every gamma both studies have and every statistic of METRICS: each engine's mean and
 seed-to-seed sd, and the difference over the pooled seed sd sqrt((sd_native^2 + sd_lammps^2) / 2)
@@ -75,15 +77,17 @@ def run_case(engine: str, cfg, run_dir: Path, ranks: int, reuse: bool) -> dict:
     }
 
 
-def _layers_by_gamma(study_dir: Path) -> dict[float, list[dict]]:
-    """The rows of STUDY_DIR/layers.csv, grouped by gamma (mJ/m^2)."""
-    with (study_dir / "layers.csv").open(newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        raise SystemExit(f"{study_dir / 'layers.csv'} has no layer")
+def _layers_by_gamma(study_dirs: Path | list[Path]) -> dict[float, list[dict]]:
+    """The rows of every STUDY_DIR/layers.csv (one engine's studies of the same scenario, e.g. two
+    pairs of seeds run at different times), grouped by gamma (mJ/m^2)."""
     groups: dict[float, list[dict]] = {}
-    for row in rows:
-        groups.setdefault(float(row["gamma_mJ_m2"]), []).append(row)
+    for study_dir in [study_dirs] if isinstance(study_dirs, Path) else study_dirs:
+        with (study_dir / "layers.csv").open(newline="") as f:
+            rows = list(csv.DictReader(f))
+        if not rows:
+            raise SystemExit(f"{study_dir / 'layers.csv'} has no layer")
+        for row in rows:
+            groups.setdefault(float(row["gamma_mJ_m2"]), []).append(row)
     return groups
 
 
@@ -95,9 +99,9 @@ def _mean_sd(rows: list[dict], name: str) -> tuple[float, float, int]:
     return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else math.nan, len(values)
 
 
-def compare_studies(native_dir: Path, lammps_dir: Path) -> list[dict]:
-    """One record per gamma both studies have and statistic of METRICS: each engine's mean, seed sd and
-    number of seeds, and the difference over the pooled seed sd (z)."""
+def compare_studies(native_dir: Path | list[Path], lammps_dir: Path | list[Path]) -> list[dict]:
+    """One record per gamma both sides have and statistic of METRICS: each engine's mean, seed sd and
+    number of layers (over all of a side's studies), and the difference over the pooled seed sd (z)."""
     native, lammps = _layers_by_gamma(native_dir), _layers_by_gamma(lammps_dir)
     common = sorted(set(native) & set(lammps))
     if not common:
@@ -131,8 +135,9 @@ def _studies_main(native_dir: Path, lammps_dir: Path, markdown: bool) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--studies", type=Path, nargs=2, metavar=("NATIVE_STUDY", "LAMMPS_STUDY"),
-                        help="compare two finished studies from their layers.csv instead of running")
+    parser.add_argument("--studies", nargs=2, metavar=("NATIVE_STUDY[,...]", "LAMMPS_STUDY[,...]"),
+                        help="compare finished studies from their layers.csv instead of running (several "
+                             "studies of one engine separated by commas: their layers are pooled)")
     parser.add_argument("--markdown", action="store_true", help="with --studies: also a Markdown table")
     parser.add_argument("--preset", default="quick", help="preset name or scenario TOML (default quick)")
     parser.add_argument("--ranks", type=int, nargs="+", default=[2], help="LAMMPS MPI rank counts to run")
@@ -143,7 +148,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, nargs="+", default=None, help="seeds (default the preset's)")
     args = parser.parse_args()
     if args.studies:
-        _studies_main(*args.studies, args.markdown)
+        _studies_main(*([Path(d) for d in side.split(",")] for side in args.studies), args.markdown)
         return
     base = load_config(args.preset)
     rows = []

@@ -44,3 +44,16 @@ def test_studies_without_a_common_gamma_are_refused(tmp_path):
     lammps = _study(tmp_path / "lammps", [{"gamma_mJ_m2": 0.5, "seed": 1, "phi_mean": 0.05}])
     with pytest.raises(SystemExit, match="no gamma in common"):
         compare_studies(native, lammps)
+
+
+def test_several_studies_of_one_engine_are_pooled(tmp_path):
+    first = _study(tmp_path / "n1", [{"gamma_mJ_m2": 0.0, "seed": 1, "phi_mean": 0.54},
+                                     {"gamma_mJ_m2": 0.0, "seed": 2, "phi_mean": 0.57}])
+    second = _study(tmp_path / "n2", [{"gamma_mJ_m2": 0.0, "seed": 1, "phi_mean": 0.573},
+                                      {"gamma_mJ_m2": 0.0, "seed": 2, "phi_mean": 0.591}])
+    lammps = _study(tmp_path / "lammps", [{"gamma_mJ_m2": 0.0, "seed": 1, "phi_mean": 0.60}])
+    phi = {r["statistic"]: r for r in compare_studies([first, second], lammps)}["phi_mean"]
+    values = [0.54, 0.57, 0.573, 0.591]
+    assert phi["native_seeds"] == 4 and phi["native_mean"] == pytest.approx(sum(values) / 4)
+    mean = sum(values) / 4
+    assert phi["native_sd"] == pytest.approx(math.sqrt(sum((v - mean) ** 2 for v in values) / 3))
