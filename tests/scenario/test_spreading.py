@@ -232,3 +232,20 @@ def test_ctrl_c_writes_a_checkpoint_and_the_resumed_run_is_bit_identical(uninter
     assert resumed.returncode == 0, resumed.stderr
     assert "Finished" in resumed.stdout
     _same_final_state(reference, run_dir)
+
+
+def test_summary_records_the_most_threads_the_run_used_not_the_last_count(tmp_path, monkeypatch):
+    """With threads=None the kernels use one thread per PARTICLES_PER_THREAD particles, re-evaluated
+    as particles leave: the summary's ``threads`` is the count at the start, ``threads_final`` the last."""
+    import numba
+
+    from powderbed.engine import simulation
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs two numba threads")
+    cfg = preset("quick").with_updates({**TINY, "numerics.threads": None})
+    n0 = len(generate_powder(cfg, np.random.default_rng(cfg.seed))[0])
+    monkeypatch.setattr(simulation, "PARTICLES_PER_THREAD", n0 // 2)
+    summary = run_spreading(cfg, tmp_path / "run")
+    assert summary["n_particles"] < 2 * (n0 // 2)  # the blade pushed powder off: one thread at the end
+    assert summary["threads"] == 2 and summary["threads_final"] == 1

@@ -189,9 +189,14 @@ class Simulation:
     def threads(self) -> int:
         """Threads used by the kernels. With ``threads=None`` at most one thread per
         PARTICLES_PER_THREAD particles (parallel regions cost more than they save below)."""
-        limit = numba.config.NUMBA_NUM_THREADS
+        return self.threads_for(len(self._p))
+
+    def threads_for(self, n_particles: int) -> int:
+        """The threads the kernels would use for ``n_particles`` particles (the rule of
+        :attr:`threads`): e.g. the most a run used, at its initial particle count."""
         if self._threads_request is None:
-            return int(min(limit, max(1, len(self._p) // PARTICLES_PER_THREAD)))
+            limit = numba.config.NUMBA_NUM_THREADS
+            return int(min(limit, max(1, int(n_particles) // PARTICLES_PER_THREAD)))
         return self._threads_request
 
     @threads.setter

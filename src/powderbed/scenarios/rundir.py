@@ -323,7 +323,9 @@ def run_summary(cfg: ScenarioConfig, metadata: dict, *, n_particles: int, remove
 
     ``metadata``: the run's provenance (``run_metadata``: seed, Bo, d_ref, version, PSD sample);
     ``particle_steps``: particles x steps summed over the run (for the throughput);
-    ``blade_x_m``: the blade's front face at the end; ``files``: more files than the common ones.
+    ``blade_x_m``: the blade's front face at the end; ``threads``: the most threads (native engine,
+    at the initial particle count) or MPI ranks (LAMMPS) the run used; ``files``: more files than the
+    common ones.
     """
     material = cfg.material.to_material()
     r_min = 0.5e-6 * metadata["psd_sample"]["d_min_um"]  # the smallest particle generated, which set dt

@@ -393,8 +393,9 @@ def _finish(cfg: ScenarioConfig, sim, run: RunDir, metadata: dict, wall: float, 
         write_vtu(frame, run_dir / FINAL_VTK)
     summary = run_summary(cfg, metadata, n_particles=sim.n_particles, removed=sim.removed_count,
                           steps=sim.step_count, dt=sim.dt, wall_s=wall, particle_steps=_particle_steps(run_dir / LOG),
-                          blade_x_m=schedule.blade_x(sim.step_count), threads=sim.threads,
-                          mass_balance=balance.to_dict())
+                          blade_x_m=schedule.blade_x(sim.step_count),
+                          threads=sim.threads_for(metadata["psd_sample"]["count"]),
+                          mass_balance=balance.to_dict(), threads_final=sim.threads)
     return run.write_summary(summary)
 
 
