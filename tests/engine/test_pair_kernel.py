@@ -139,8 +139,11 @@ print("VECTOR" if "vsqrtpd" in asm and "gather" in asm else "SCALAR")
 @pytest.mark.slow
 def test_the_non_cohesive_pair_loop_is_vectorised(tmp_path):
     """A change that breaks the conditions in docs/engine.md ("Keeping the pair loop vectorised")
-    leaves the results right but the loop scalar (about 1.2x slower): compile uncached and look
-    for packed square roots and gathers in the machine code (x86 with AVX2 only)."""
+    leaves the results right but the loop scalar (about 1.2x slower on the Intel host it was
+    measured on): compile uncached and look for packed square roots and gathers in the machine code
+    (x86 with AVX2 only). The compile targets Skylake: on CPUs whose LLVM cost model has no fast
+    gathers (AMD Zen 3, the development machine since 2026-12-20) LLVM keeps the loop scalar
+    whatever the code, so the host's own target could not tell a broken condition from the CPU."""
     import os
     import subprocess
     import sys
@@ -150,7 +153,8 @@ def test_the_non_cohesive_pair_loop_is_vectorised(tmp_path):
     features = llvm.get_host_cpu_features()
     if not features.get("avx2", False):
         pytest.skip("no AVX2 on this CPU")
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}  # inspection needs an uncached compile
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path),  # inspection needs an uncached compile
+           "NUMBA_CPU_NAME": "skylake"}
     done = subprocess.run([sys.executable, "-c", VECTORISATION_CHECK], env=env, capture_output=True, text=True,
                           timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
