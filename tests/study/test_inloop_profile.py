@@ -1,0 +1,54 @@
+"""bench/inloop_profile.py: the timed copy of the step loop is the engine's loop, step for step."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+import inloop_profile  # noqa: E402
+from engine_kernels import _run_state  # noqa: E402
+
+from powderbed.config import preset  # noqa: E402
+from powderbed.scenarios.spreading import run_spreading  # noqa: E402
+
+TINY = {
+    "geometry.length_mm": 0.8, "geometry.width_mm": 0.2, "powder.region_x_mm": [0.2, 0.5],
+    "powder.solid_volume_mm3": 0.004, "powder.psd.min_um": 20.0, "phases.deposition_s": 0.01,
+    "phases.blade_velocity_mm_s": 50.0, "phases.end_time_s": 0.03, "output.log_interval_s": 0.0025,
+    "output.snapshot_interval_s": 0.005, "numerics.threads": 1, "output.vtk": False,
+}
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("inloop") / "run"
+    run_spreading(preset("quick").with_updates(TINY), out)
+    return out
+
+
+def test_the_timed_loop_moves_the_particles_exactly_as_the_engine(run_dir):
+    # from the same state, across list rebuilds (the falling powder rebuilds every few dozen steps)
+    probe, engine = _run_state(run_dir, 0.005, 1), _run_state(run_dir, 0.005, 1)
+    record = inloop_profile.profile_in_loop(probe, 400)
+    engine.step(400)
+    assert record["rebuilds"] >= 1
+    assert probe.rebuild_count == engine.rebuild_count
+    np.testing.assert_array_equal(probe.positions, engine.positions)
+    np.testing.assert_array_equal(probe.velocities, engine.velocities)
+    np.testing.assert_array_equal(probe.angular_velocities, engine.angular_velocities)
+    parts = record["pair_ms"] + record["finish_ms"] + record["loop_ms"]
+    assert 0 < parts <= record["step_ms"] and record["rebuild_s"] > 0
+
+
+def test_the_command_prints_and_appends_one_line(run_dir, tmp_path, capsys):
+    out = tmp_path / "p.jsonl"
+    record = inloop_profile.main([str(run_dir), "--at", "0.005", "--steps", "60", "--repeats", "2", "-o", str(out)])
+    assert json.loads(out.read_text()) == record == json.loads(capsys.readouterr().out)
+    assert record["in_loop"]["pair_ms"] > 0 and record["alone_pair_ms"] > 0 and record["engine_step_ms"] > 0
+    p10, p50, p90 = record["in_loop"]["pair_ns_per_listed_pair_p10_p50_p90"]
+    assert 0 < p10 <= p50 <= p90
+    with pytest.raises(SystemExit):
+        inloop_profile.main([str(run_dir), "--at", "0.005", "--steps", "0"])
