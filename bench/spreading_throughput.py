@@ -19,9 +19,13 @@ Printed per window and engine, as JSON lines: particle-steps/s (median over the 
 list rebuilds per 1000 steps, and where the time goes:
 
 - native: rebuilds (timed around the engine's list rebuild), the pair kernel and the
-  per-particle kernel (``bench/engine_kernels.time_kernels`` on the window's final state:
-  the walls' share is the per-particle kernel with and without walls), and the rest
-  (Python between kernel calls, the energy guard, ...);
+  per-particle kernel as timed inside the step loop (the last round runs the window with
+  ``bench/inloop_profile.py``'s timed copy of the loop, bit-identical to the engine's), the
+  walls' part of the per-particle kernel (its share with and without walls,
+  ``bench/engine_kernels.time_kernels`` on the window's final state), and the rest (Python
+  between kernel calls, the loop's own checks); ``pair_kernel_alone_over_in_loop`` is the pair
+  kernel timed alone on that final state over its time in the loop (below 1 on a cohesive state,
+  where a frozen state spares it the tangential spring's rescale: docs/engine.md, "In the loop");
 - LAMMPS, twice: ``lammps`` is the backend's deck (atom types by radius class, eta_0 per class
   pair, SPEC physics), ``lammps_1type`` the same with one atom type (one eta_0 for all pairs,
   the fastest LAMMPS setting, as the settled-bed peer); each with its own timing breakdown (Pair, Neigh, Comm, Modify = walls + integration + gravity,
@@ -58,6 +62,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from engine_kernels import time_kernels  # noqa: E402
+from inloop_profile import profile_in_loop  # noqa: E402
 
 import powderbed  # noqa: E402
 from powderbed.config import load_config  # noqa: E402
@@ -132,21 +137,35 @@ def native_window(cfg, state, dt: float, step: int, steps: int, threads: int, ke
 
     sim._rebuild = timed_rebuild
     rebuilds0, n0 = sim.rebuild_count, sim.n_particles
+    loop = None
     start = time.perf_counter()
-    sim.step(steps)
+    if kernels:
+        # the same steps (bit-identical, tests/study/test_inloop_profile.py) with a clock around
+        # each kernel call: the kernels' own time inside the loop
+        loop = profile_in_loop(sim, steps)
+    else:
+        sim.step(steps)
     wall = time.perf_counter() - start
     n_mean = 0.5 * (n0 + sim.n_particles)
     out = {"engine": "native", "wall_s": wall, "particle_steps_per_s": n_mean * steps / wall,
            "rebuilds_per_1000_steps": 1000.0 * (sim.rebuild_count - rebuilds0) / steps,
            "n_particles": n_mean, "removed": sim.removed_count}
     if kernels:
+        # The pair and per-particle kernels as timed in the loop. Timed alone on the final state
+        # (a frozen state, called again and again), the walls' part of the per-particle kernel is
+        # the difference with and without walls; that fraction splits the in-loop time. The pair
+        # kernel alone is faster than in the loop on a cohesive state (docs/engine.md, "In the
+        # loop"): its ratio is recorded.
         t = time_kernels(sim, threads, repeats=20, rounds=3, walls=True)
-        pair, finish = statistics.median(t["pair_s"]), statistics.median(t["finish_s"])
-        walls = max(0.0, finish - statistics.median(t["finish_no_walls_s"]))
-        shares = {"rebuild": rebuild_s[0] / wall, "pair_kernel": pair * steps / wall,
-                  "particle_kernel": (finish - walls) * steps / wall, "walls": walls * steps / wall}
+        pair_alone, finish_alone = statistics.median(t["pair_s"]), statistics.median(t["finish_s"])
+        wall_fraction = max(0.0, finish_alone - statistics.median(t["finish_no_walls_s"])) / finish_alone
+        pair, finish = loop["pair_ms"] * 1e-3, loop["finish_ms"] * 1e-3
+        shares = {"rebuild": loop["rebuild_s"] / wall, "pair_kernel": pair * steps / wall,
+                  "particle_kernel": finish * (1.0 - wall_fraction) * steps / wall,
+                  "walls": finish * wall_fraction * steps / wall}
         shares["python_and_other"] = 1.0 - sum(shares.values())
         out["time_share"] = {k: round(v, 4) for k, v in shares.items()}
+        out["pair_kernel_alone_over_in_loop"] = round(pair_alone / pair, 3)
         out["listed_pairs_per_particle"] = round(t["listed_pairs"] / t["n"], 2)
     return out
 

@@ -52,3 +52,18 @@ def test_the_command_prints_and_appends_one_line(run_dir, tmp_path, capsys):
     assert 0 < p10 <= p50 <= p90
     with pytest.raises(SystemExit):
         inloop_profile.main([str(run_dir), "--at", "0.005", "--steps", "0"])
+
+
+def test_the_throughput_bench_splits_a_window_with_the_in_loop_times(run_dir, tmp_path):
+    import spreading_throughput
+
+    lines = spreading_throughput.main([str(run_dir), "--at", "0.005", "--steps", "60", "--rounds", "2", "--no-peer",
+                                       "-o", str(tmp_path / "t.jsonl")])
+    native = [r for r in lines if r.get("engine") == "native"]
+    assert len(native) == 1 and native[0]["particle_steps_per_s"] > 0
+    shares = native[0]["time_share"]
+    assert set(shares) == {"rebuild", "pair_kernel", "particle_kernel", "walls", "python_and_other"}
+    assert sum(shares.values()) == pytest.approx(1.0, abs=1e-3)
+    assert min(v for k, v in shares.items() if k != "python_and_other") >= 0
+    assert 0.2 < shares["pair_kernel"] + shares["particle_kernel"] + shares["walls"] + shares["rebuild"] <= 1.0
+    assert native[0]["pair_kernel_alone_over_in_loop"] > 0
