@@ -138,6 +138,9 @@ def native_window(cfg, state, dt: float, step: int, steps: int, threads: int, ke
     sim._rebuild = timed_rebuild
     rebuilds0, n0 = sim.rebuild_count, sim.n_particles
     loop = None
+    if kernels:  # compile the timed loop outside the window (it cannot be cached: it calls a C clock)
+        spare = build_native(cfg, (positions, radii, velocities, spins), dt, step * dt, threads)
+        profile_in_loop(spare, 1)
     start = time.perf_counter()
     if kernels:
         # the same steps (bit-identical, tests/study/test_inloop_profile.py) with a clock around
