@@ -67,3 +67,16 @@ def test_the_throughput_bench_splits_a_window_with_the_in_loop_times(run_dir, tm
     assert min(v for k, v in shares.items() if k != "python_and_other") >= 0
     assert 0.2 < shares["pair_kernel"] + shares["particle_kernel"] + shares["walls"] + shares["rebuild"] <= 1.0
     assert native[0]["pair_kernel_alone_over_in_loop"] > 0
+
+
+def test_the_frozen_state_probe_times_every_case_from_the_same_state(run_dir, tmp_path):
+    import frozen_state
+
+    sim = _run_state(run_dir, 0.005, 1)
+    before = sim.positions.copy()
+    ms = frozen_state.measure(sim, 1, 2)
+    assert set(ms) == set(frozen_state.CASES) and all(len(v) == 2 and min(v) > 0 for v in ms.values())
+    np.testing.assert_array_equal(sim.positions, before)  # the state is put back
+    out = tmp_path / "f.jsonl"
+    record = frozen_state.main([str(run_dir), "--at", "0.005", "--rounds", "1", "--gamma-mJ", "0", "-o", str(out)])
+    assert record["cohesive"] is False and json.loads(out.read_text()) == record
