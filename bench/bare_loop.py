@@ -7,9 +7,10 @@ history + viscous damping + floor + gravity, float64, half Verlet list, per-thre
 buffers, particles sorted by cell at each rebuild) as the ceiling the engine can hope for, but
 it was measured on an earlier machine. This is that loop, written as plainly as it can be: no
 dashpot caps, no spring projection into the tangent plane, no overlap, finiteness or energy
-guards, no removal bounds, one wall. The list comes from the engine's own builder
-(``neighbours.build_half_list``, ``split_rows``; rebuilds are rare on a settled bed), the
-contact history is carried over by id pair at each rebuild. Each round runs ``--steps`` steps of
+guards, no removal bounds, one wall. Its force loop is written out here on purpose instead of
+calling the engine's laws: it is the reference the engine is measured against. The list comes
+from the engine's own builder (``neighbours.build_half_list``, ``split_rows``; rebuilds are rare
+on a settled bed), the contact history is carried over by id pair at each rebuild. Each round runs ``--steps`` steps of
 the bare loop and of the engine (``Simulation.step``, the same bed, dt and threads) in turn.
 
 Prints one JSON line: particle-steps/s of each (median over rounds, and every round), their
@@ -19,7 +20,6 @@ ratio engine / bare, rebuilds, and the machine's CPU as numba's LLVM sees it.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import statistics
 import sys
@@ -32,6 +32,7 @@ from numba import njit, prange
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from jsonl import emit  # noqa: E402
 from engine_throughput import DT  # noqa: E402
 from settled_bed import settled_bed  # noqa: E402
 
@@ -347,12 +348,7 @@ def main(argv=None) -> dict:
                                    "engine": sim.kinetic_energy()},
               "mean_z_m": {"bare": float(bare.pos[:, 2].mean()), "engine": float(sim.positions[:, 2].mean())},
               "cpu": numba.config.CPU_NAME or __import__("llvmlite.binding", fromlist=["x"]).get_host_cpu_name()}
-    line = json.dumps(record)
-    print(line)
-    if args.output:
-        with args.output.open("a") as fh:
-            fh.write(line + "\n")
-    return record
+    return emit(record, args.output)
 
 
 if __name__ == "__main__":

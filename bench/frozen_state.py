@@ -20,7 +20,6 @@ energy on the same state (0: the dry law on the cohesive run's heap).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 from pathlib import Path
@@ -31,6 +30,7 @@ from numba import njit
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from jsonl import emit  # noqa: E402
 from engine_kernels import _run_state  # noqa: E402
 from inloop_profile import _now  # noqa: E402
 
@@ -115,12 +115,7 @@ def main(argv=None) -> dict:
     record = {"layer": str(args.layer_dir), "at_s": args.at, "threads": args.threads, "n": sim.n_particles,
               "listed_pairs": int(sim._list.neighbours.size), "cohesive": bool(sim._cohesive),
               "ms_per_call": ms, "median_ms": {k: statistics.median(v) for k, v in ms.items()}}
-    line = json.dumps(record)
-    print(line)
-    if args.output:
-        with args.output.open("a") as fh:
-            fh.write(line + "\n")
-    return record
+    return emit(record, args.output)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import json
 import sys
 import time
 from pathlib import Path
@@ -33,6 +32,7 @@ from numba import njit
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from jsonl import emit  # noqa: E402
 from engine_kernels import _run_state, time_kernels  # noqa: E402
 
 from powderbed.engine.forces import pair_forces  # noqa: E402
@@ -186,12 +186,7 @@ def main(argv=None) -> dict:
               "engine_rebuilds": engine.rebuild_count,
               "alone_pair_ms": 1e3 * min(alone["pair_s"]), "alone_finish_ms": 1e3 * min(alone["finish_s"]),
               "listed_pairs_end": alone["listed_pairs"], "numba": numba.__version__}
-    line = json.dumps(record)
-    print(line)
-    if args.output:
-        with args.output.open("a") as fh:
-            fh.write(line + "\n")
-    return record
+    return emit(record, args.output)
 
 
 if __name__ == "__main__":

@@ -11,22 +11,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 import inloop_profile  # noqa: E402
 from engine_kernels import _run_state  # noqa: E402
 
-from powderbed.config import preset  # noqa: E402
-from powderbed.scenarios.spreading import run_spreading  # noqa: E402
-
-TINY = {
-    "geometry.length_mm": 0.8, "geometry.width_mm": 0.2, "powder.region_x_mm": [0.2, 0.5],
-    "powder.solid_volume_mm3": 0.004, "powder.psd.min_um": 20.0, "phases.deposition_s": 0.01,
-    "phases.blade_velocity_mm_s": 50.0, "phases.end_time_s": 0.03, "output.log_interval_s": 0.0025,
-    "output.snapshot_interval_s": 0.005, "numerics.threads": 1, "output.vtk": False,
-}
-
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("inloop") / "run"
-    run_spreading(preset("quick").with_updates(TINY), out)
-    return out
+def run_dir(tiny_spreading_run):
+    return tiny_spreading_run
 
 
 def test_the_timed_loop_moves_the_particles_exactly_as_the_engine(run_dir):

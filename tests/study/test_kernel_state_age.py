@@ -9,20 +9,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 import kernel_state_age  # noqa: E402
 
-from powderbed.config import preset  # noqa: E402
-from powderbed.scenarios.spreading import run_spreading  # noqa: E402
 
-TINY = {
-    "geometry.length_mm": 0.8, "geometry.width_mm": 0.2, "powder.region_x_mm": [0.2, 0.5],
-    "powder.solid_volume_mm3": 0.004, "powder.psd.min_um": 20.0, "phases.deposition_s": 0.01,
-    "phases.blade_velocity_mm_s": 50.0, "phases.end_time_s": 0.03, "output.log_interval_s": 0.0025,
-    "output.snapshot_interval_s": 0.005, "numerics.threads": 1, "output.vtk": False,
-}
-
-
-def test_points_follow_the_run_from_its_snapshot_and_bad_steps_are_refused(tmp_path, capsys):
-    run_dir = tmp_path / "run"
-    run_spreading(preset("quick").with_updates(TINY), run_dir)
+def test_points_follow_the_run_from_its_snapshot_and_bad_steps_are_refused(tiny_spreading_run, tmp_path, capsys):
+    run_dir = tiny_spreading_run
     out = tmp_path / "age.jsonl"
     lines = kernel_state_age.main([str(run_dir), "0.005", "0,30", "-o", str(out)])
     assert [r["steps_after_snapshot"] for r in lines] == [0, 30]
