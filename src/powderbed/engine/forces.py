@@ -2,9 +2,11 @@
 
 The pair kernel walks the half Verlet list in chunks of rows (one per thread, balanced
 by pair count); each chunk writes only its own force/torque buffer, so there are no
-data races and no atomics. Without cohesion it runs the contact law over blocks of pairs
-in a loop that LLVM vectorises (SIMD over pairs), then adds the results to the rows and
-their partners; with cohesion it goes row by row (scalar). ``particle_force`` sums a
+data races and no atomics. It runs the contact law over blocks of pairs in a loop that LLVM
+vectorises (SIMD over pairs), then adds the results to the rows and their partners; with
+cohesion the block loop takes two Newton steps for the JKR radius and the pairs these do not
+settle (new necks, the fold) go through the scalar law, to the same bits as the row-by-row
+loop. With rolling or twisting resistance it goes row by row (scalar). ``particle_force`` sums a
 particle's buffer entries and adds the wall contacts (called by the integrator's
 per-particle loop, which adds gravity).
 """
@@ -39,9 +41,10 @@ FAST = False
 
 #: pairs per block of the vectorised (non-cohesive) pair loop
 PAIR_BLOCK = 256
-#: fields of the per-pair results the vectorised loop leaves in ``scratch``: force on i
-#: (3), n x F_t (3), the lever arms arm_i and arm_j (m), the overlap (m)
-SCRATCH_FIELDS = 9
+#: fields of the per-pair results the vectorised loops leave in ``scratch``: force on i
+#: (3), n x F_t (3), the lever arms arm_i and arm_j (m), the overlap (m), and (cohesive loop)
+#: 1 where the pair must be evaluated again by the scalar law
+SCRATCH_FIELDS = 10
 
 
 def scratch_width(row_start) -> int:
@@ -63,6 +66,74 @@ def dry_contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, prm, dt, sx, sy, sz, fl
     fx, fy, fz, tx, ty, tz, sx, sy, sz, flags, _ = contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, False, prm, dt,
                                                                  sx, sy, sz, flags, 0.0, damp_cap)
     return fx, fy, fz, tx, ty, tz, sx, sy, sz, flags
+
+
+@njit(cache=True, fastmath=FAST, error_model="numpy", forceinline=True)
+def cohesive_contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, prm, dt, sx, sy, sz, flags, a_prev, damp_cap):
+    """``laws.contact_force`` with cohesion and the two-step JKR radius, for the vectorised cohesive
+    loop (inlined by LLVM, as ``dry_contact_force``); a = -1 marks a pair to evaluate again."""
+    return contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, True, prm, dt, sx, sy, sz, flags, a_prev, damp_cap,
+                         True)
+
+
+@njit(cache=True, fastmath=FAST)
+def _cohesive_pair(k, i, j, kin, spring, flags, radius_jkr, prm, reach_extra, dt, px, py, pz, lx, ly, lz, scratch,
+                   c, q):
+    """One list entry k (row i, partner j) by the scalar cohesive law, exactly as ``_pair_rows``
+    evaluates it (the same arithmetic), history updated; its results go to scratch[c, :9, q] (force
+    on i (3), n x F_t (3), arm_i, arm_j, overlap; zeros beyond reach). A call, not inlined: it is
+    rare, and a tuple in the block loop's body would keep that loop from vectorising."""
+    ri = kin[i, 3]
+    dx = minimum_image(kin[i, 0] - kin[j, 0], lx, px)
+    dy = minimum_image(kin[i, 1] - kin[j, 1], ly, py)
+    dz = minimum_image(kin[i, 2] - kin[j, 2], lz, pz)
+    rj = kin[j, 3]
+    r_sum = ri + rj
+    reach = r_sum + reach_extra
+    d2 = dx * dx + dy * dy + dz * dz
+    if d2 >= reach * reach:
+        if flags[k] != 0:
+            flags[k] = 0
+            for d in range(spring.shape[0]):
+                spring[d, k] = 0.0
+            radius_jkr[k] = 0.0
+        for d in range(8):
+            scratch[c, d, q] = 0.0
+        scratch[c, 8, q] = r_sum - math.sqrt(d2)
+        return
+    dist = math.sqrt(d2)
+    inv = 1.0 / dist
+    nx = dx * inv
+    ny = dy * inv
+    nz = dz * inv
+    overlap = r_sum - dist
+    arm_i = ri - 0.5 * overlap
+    arm_j = rj - 0.5 * overlap
+    wx = arm_i * kin[i, 7] + arm_j * kin[j, 7]
+    wy = arm_i * kin[i, 8] + arm_j * kin[j, 8]
+    wz = arm_i * kin[i, 9] + arm_j * kin[j, 9]
+    vx = kin[i, 4] - kin[j, 4] - (wy * nz - wz * ny)
+    vy = kin[i, 5] - kin[j, 5] - (wz * nx - wx * nz)
+    vz = kin[i, 6] - kin[j, 6] - (wx * ny - wy * nx)
+    r_eff = ri * rj / r_sum
+    cap = damping_cap(prm, ri * ri * ri, rj * rj * rj)
+    (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl, a) = contact_force(
+        nx, ny, nz, overlap, vx, vy, vz, r_eff, True, prm, dt, spring[0, k], spring[1, k], spring[2, k], flags[k],
+        radius_jkr[k], cap)
+    spring[0, k] = sx
+    spring[1, k] = sy
+    spring[2, k] = sz
+    flags[k] = fl
+    radius_jkr[k] = a
+    scratch[c, 0, q] = fx
+    scratch[c, 1, q] = fy
+    scratch[c, 2, q] = fz
+    scratch[c, 3, q] = ny * tz - nz * ty
+    scratch[c, 4, q] = nz * tx - nx * tz
+    scratch[c, 5, q] = nx * ty - ny * tx
+    scratch[c, 6, q] = arm_i
+    scratch[c, 7, q] = arm_j
+    scratch[c, 8, q] = overlap
 
 
 @njit(cache=True, parallel=True, fastmath=FAST, error_model="numpy")
@@ -92,17 +163,15 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
     # the scalar row loop too, so that the vectorised loop below never carries its code; like
     # cohesion it is a constant of each inlined copy, so the copies without it are the code of before.
     if cohesive:
-        # the JKR Newton iteration is a loop of its own: this path stays row by row, scalar
+        # with rolling / twisting resistance row by row (scalar); else the vectorised cohesive blocks
         if prm[P_MU_ROLL] > 0.0 or prm[P_TWIST] > 0.0:
             for c in prange(bounds.shape[0] - 1):
                 worst_overlap[c] = _pair_rows(bounds[c], bounds[c + 1], kin, row_start, neighbours, spring, flags,
                                               radius_jkr, buf[c], prm, True, reach_extra, dt, px, py, pz, lx, ly,
                                               lz, overlap_limit, True)
         else:
-            for c in prange(bounds.shape[0] - 1):
-                worst_overlap[c] = _pair_rows(bounds[c], bounds[c + 1], kin, row_start, neighbours, spring, flags,
-                                              radius_jkr, buf[c], prm, True, reach_extra, dt, px, py, pz, lx, ly,
-                                              lz, overlap_limit, False)
+            _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, prm,
+                             reach_extra, dt, px, py, pz, lx, ly, lz, overlap_limit, worst_overlap)
         return
     if prm[P_MU_ROLL] > 0.0 or prm[P_TWIST] > 0.0:
         for c in prange(bounds.shape[0] - 1):
@@ -220,6 +289,138 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
                 buf[c, i, 5] += tiz
             r = r_end
         worst_overlap[c] = worst if worst > overlap_limit else 0.0
+
+
+@njit(cache=True, parallel=True, fastmath=FAST, error_model="numpy")
+def _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, prm,
+                     reach_extra, dt, px, py, pz, lx, ly, lz, overlap_limit, worst_overlap):
+    """The cohesive pair forces (no rolling resistance) over blocks of whole rows, as the
+    non-cohesive loop of ``pair_forces``: the law runs over a block's pairs in a loop that LLVM
+    vectorises, with the JKR radius by two Newton steps (``laws._jkr_radius_two_steps``); the pairs
+    where those do not converge (new necks, the fold) are evaluated again by the scalar law
+    (``_cohesive_pair``) before the results go to the rows and partners. The vectorised loop uses
+    the scalar loop's arithmetic, so the forces and the history are those of ``_pair_rows``.
+    Why: in a run the scalar loop is bound by the latency of each pair's chain (docs/engine.md,
+    "In the loop"); over a block the pairs' chains run side by side."""
+    for c in prange(bounds.shape[0] - 1):
+        worst = 0.0
+        r = bounds[c]
+        row_hi = bounds[c + 1]
+        while r < row_hi:
+            k0 = row_start[r]
+            r_end = r + 1
+            while r_end < row_hi and row_start[r_end + 1] - k0 <= PAIR_BLOCK:
+                r_end += 1
+            base = np.uint64(k0)
+            deep = 0
+            again = 0
+            for q in range(row_start[r_end] - k0):
+                k = base + np.uint64(q)
+                qu = np.uint64(q)
+                i = owner[k]
+                j = neighbours[k]
+                ri = kin[i, 3]
+                dx = minimum_image(kin[i, 0] - kin[j, 0], lx, px)
+                dy = minimum_image(kin[i, 1] - kin[j, 1], ly, py)
+                dz = minimum_image(kin[i, 2] - kin[j, 2], lz, pz)
+                rj = kin[j, 3]
+                r_sum = ri + rj
+                dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+                inv = 1.0 / dist
+                nx = dx * inv
+                ny = dy * inv
+                nz = dz * inv
+                overlap = r_sum - dist
+                arm_i = ri - 0.5 * overlap
+                arm_j = rj - 0.5 * overlap
+                wx = arm_i * kin[i, 7] + arm_j * kin[j, 7]
+                wy = arm_i * kin[i, 8] + arm_j * kin[j, 8]
+                wz = arm_i * kin[i, 9] + arm_j * kin[j, 9]
+                vx = kin[i, 4] - kin[j, 4] - (wy * nz - wz * ny)
+                vy = kin[i, 5] - kin[j, 5] - (wz * nx - wx * nz)
+                vz = kin[i, 6] - kin[j, 6] - (wx * ny - wy * nx)
+                s0 = spring[0, k]
+                s1 = spring[1, k]
+                s2 = spring[2, k]
+                f0 = flags[k]
+                a0 = radius_jkr[k]
+                (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl, a) = cohesive_contact_force(
+                    nx, ny, nz, overlap, vx, vy, vz, ri * rj / r_sum, prm, dt, s0, s1, s2, f0, a0,
+                    damping_cap(prm, ri * ri * ri, rj * rj * rj))
+                # a pair evaluated again below keeps its history for that
+                spring[0, k] = sx if a >= 0.0 else s0
+                spring[1, k] = sy if a >= 0.0 else s1
+                spring[2, k] = sz if a >= 0.0 else s2
+                flags[k] = fl if a >= 0.0 else f0
+                radius_jkr[k] = a if a >= 0.0 else a0
+                scratch[c, 0, qu] = fx
+                scratch[c, 1, qu] = fy
+                scratch[c, 2, qu] = fz
+                scratch[c, 3, qu] = ny * tz - nz * ty
+                scratch[c, 4, qu] = nz * tx - nx * tz
+                scratch[c, 5, qu] = nx * ty - ny * tx
+                scratch[c, 6, qu] = arm_i
+                scratch[c, 7, qu] = arm_j
+                scratch[c, 8, qu] = overlap
+                scratch[c, 9, qu] = 1.0 if a < 0.0 else 0.0
+                if a < 0.0:
+                    again = 1
+                if overlap > overlap_limit * min(ri, rj):
+                    deep = 1
+            if again:  # new necks and slow convergence: the scalar law, from the kept history
+                for k in range(k0, row_start[r_end]):
+                    q = k - k0
+                    if scratch[c, 9, q] != 0.0:
+                        _cohesive_pair(k, owner[k], neighbours[k], kin, spring, flags, radius_jkr, prm, reach_extra,
+                                       dt, px, py, pz, lx, ly, lz, scratch, c, q)
+            if deep:  # rare: the guard measures the overlap beyond the pair's adhesive equilibrium
+                for k in range(k0, row_start[r_end]):
+                    ri = kin[owner[k], 3]
+                    rj = kin[neighbours[k], 3]
+                    r_min = ri if ri < rj else rj
+                    overlap = scratch[c, 8, k - k0]
+                    if overlap > overlap_limit * r_min:
+                        excess = overlap_beyond_equilibrium(overlap, ri * rj / (ri + rj), prm)
+                        if excess / r_min > worst:
+                            worst = excess / r_min
+            for i in range(r, r_end):
+                fix = 0.0
+                fiy = 0.0
+                fiz = 0.0
+                tix = 0.0
+                tiy = 0.0
+                tiz = 0.0
+                for k in range(row_start[i], row_start[i + 1]):
+                    q = k - k0
+                    j = neighbours[k]
+                    fx = scratch[c, 0, q]
+                    fy = scratch[c, 1, q]
+                    fz = scratch[c, 2, q]
+                    cx = scratch[c, 3, q]
+                    cy = scratch[c, 4, q]
+                    cz = scratch[c, 5, q]
+                    arm_i = scratch[c, 6, q]
+                    arm_j = scratch[c, 7, q]
+                    fix += fx
+                    fiy += fy
+                    fiz += fz
+                    tix -= arm_i * cx
+                    tiy -= arm_i * cy
+                    tiz -= arm_i * cz
+                    buf[c, j, 0] -= fx
+                    buf[c, j, 1] -= fy
+                    buf[c, j, 2] -= fz
+                    buf[c, j, 3] -= arm_j * cx
+                    buf[c, j, 4] -= arm_j * cy
+                    buf[c, j, 5] -= arm_j * cz
+                buf[c, i, 0] += fix
+                buf[c, i, 1] += fiy
+                buf[c, i, 2] += fiz
+                buf[c, i, 3] += tix
+                buf[c, i, 4] += tiy
+                buf[c, i, 5] += tiz
+            r = r_end
+        worst_overlap[c] = worst
 
 
 @njit(cache=True, fastmath=FAST, inline="always")

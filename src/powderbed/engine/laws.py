@@ -253,6 +253,36 @@ def _jkr_radius(xi, r_eff, c, a_guess):
     return a, math.sqrt(a)
 
 
+@njit(cache=True, inline="always")
+def _jkr_radius_two_steps(xi, r_eff, c, a_guess):
+    """``_jkr_radius`` as two Newton steps from ``a_guess`` without a loop or an early return, for
+    the vectorised cohesive pair loop: (a, sqrt(a), ok). Where ``_jkr_radius`` converges within these
+    two steps (the usual case from the previous step's radius: one step and its check) the result
+    is its result to the last bit (the same arithmetic, chosen by selects); ok is 0 elsewhere (a new
+    neck, the fold, a slower convergence), and the pair is then evaluated by ``_jkr_radius`` itself."""
+    fold = 0.25 * c * r_eff
+    inv_r = 1.0 / r_eff
+    a0 = a_guess
+    sqrt_a0 = math.sqrt(a0)
+    inv_sqrt_a0 = 1.0 / sqrt_a0
+    step1 = (a0 * a0 * inv_r - c * sqrt_a0 - xi) / (2.0 * a0 * inv_r - 0.5 * c * inv_sqrt_a0)
+    done1 = math.fabs(step1) <= JKR_RELATIVE_TOLERANCE * a0
+    a1 = a0 - step1
+    sqrt_a1 = math.sqrt(a1)
+    inv_sqrt_a1 = 1.0 / sqrt_a1
+    step2 = (a1 * a1 * inv_r - c * sqrt_a1 - xi) / (2.0 * a1 * inv_r - 0.5 * c * inv_sqrt_a1)
+    done2 = math.fabs(step2) <= JKR_RELATIVE_TOLERANCE * a1
+    # bitwise, not short-circuit: no branches, so that the loop calling this vectorises
+    ok = (a0 > 0.0) & (a0 * sqrt_a0 > fold) & (done1 | ((a1 * sqrt_a1 > fold) & done2))
+    # the converged step's result, chosen arithmetically (a conditional expression here keeps the
+    # calling loop from vectorising): w x + (1 - w) y is x or y exactly for w = 1 or 0 (y, x finite)
+    w = 1.0 * done1
+    a = w * (a0 - step1) + (1.0 - w) * (a1 - step2)
+    sqrt_a = w * (sqrt_a0 - 0.5 * step1 * inv_sqrt_a0) + (1.0 - w) * (sqrt_a1 - 0.5 * step2 * inv_sqrt_a1)
+    ok = ok & (a - a == 0.0) & (sqrt_a - sqrt_a == 0.0)  # and finite (an unused branch can be inf)
+    return a, sqrt_a, 1.0 * ok
+
+
 @njit(cache=True)
 def jkr_contact_radius(xi, r_eff, gamma, e_star, a_guess):
     """Contact radius a (m) on the stable JKR branch for overlap ``xi`` (m), SPEC 2.3.
@@ -273,7 +303,7 @@ def jkr_adhesive_force(a, gamma, e_star):
     return 4.0 * math.sqrt(math.pi * a * a * a * gamma * e_star)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def vdw_force(xi, r_eff, hamaker, d_min, d_max):
     """Van der Waals attraction magnitude (N), SPEC 2.4.
 
@@ -290,7 +320,7 @@ def vdw_force(xi, r_eff, hamaker, d_min, d_max):
 
 @njit(cache=True, inline="always")
 def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
-                  sx, sy, sz, flags, a_prev, damp_cap):
+                  sx, sy, sz, flags, a_prev, damp_cap, two_step_jkr=False):
     """Total force of one contact on particle i (SPEC 2.1-2.4).
 
     Args:
@@ -306,6 +336,9 @@ def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
         a_prev: JKR contact radius at the previous evaluation (m), 0 if none.
         damp_cap: largest normal dashpot coefficient (kg/s), ``damping_cap``; the
             tangential dashpot is capped at prm[P_TANGENTIAL_CAP] x damp_cap.
+        two_step_jkr: (a constant where called) the JKR radius by ``_jkr_radius_two_steps``;
+            where that does not converge the returned a is -1 and the caller must evaluate the
+            pair again without it (the vectorised cohesive pair loop).
 
     Returns:
         (fx, fy, fz, tx, ty, tz, sx, sy, sz, flags, a): total force on i (N), its tangential
@@ -384,13 +417,19 @@ def contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, cohesive, prm, dt,
         elif xi >= 0.0:
             flags |= FLAG_NECK
             a_prev = 0.0
+        ok = 1.0
         if flags & FLAG_NECK:
-            a, sqrt_a = _jkr_radius(xi, r_eff, c, a_prev)
+            if two_step_jkr:
+                a, sqrt_a, ok = _jkr_radius_two_steps(xi, r_eff, c, a_prev)
+            else:
+                a, sqrt_a = _jkr_radius(xi, r_eff, c, a_prev)
             fn -= prm[P_JKR_FORCE] * a * sqrt_a  # jkr_adhesive_force
         if xi > 0.0:
             fn -= prm[P_VDW_CONTACT] * r_eff  # vdw_force in contact
         else:
             fn -= vdw_force(xi, r_eff, prm[P_HAMAKER], prm[P_D_MIN], prm[P_D_MAX])
+        if two_step_jkr:
+            a = a if ok > 0.0 else -1.0
     return (fn * nx + tx, fn * ny + ty, fn * nz + tz, tx, ty, tz, sx, sy, sz, flags, a)
 
 
