@@ -68,6 +68,49 @@ def dry_contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, prm, dt, sx, sy, sz, fl
     return fx, fy, fz, tx, ty, tz, sx, sy, sz, flags
 
 
+@njit(cache=True, fastmath=FAST, inline="always")
+def _scatter_block(c, r, r_end, k0, row_start, neighbours, scratch, buf):
+    """Add a block's per-pair results (scratch[c], rows r <= i < r_end, list entries from k0) to the
+    rows i and, with the opposite sign, to their partners j in buf[c]: the scalar second half of
+    the vectorised pair loops. Torque on i: (-arm_i n) x F_t; on j: (arm_j n) x (-F_t)."""
+    for i in range(r, r_end):
+        fix = 0.0
+        fiy = 0.0
+        fiz = 0.0
+        tix = 0.0
+        tiy = 0.0
+        tiz = 0.0
+        for k in range(row_start[i], row_start[i + 1]):
+            q = k - k0
+            j = neighbours[k]
+            fx = scratch[c, 0, q]
+            fy = scratch[c, 1, q]
+            fz = scratch[c, 2, q]
+            cx = scratch[c, 3, q]
+            cy = scratch[c, 4, q]
+            cz = scratch[c, 5, q]
+            arm_i = scratch[c, 6, q]
+            arm_j = scratch[c, 7, q]
+            fix += fx
+            fiy += fy
+            fiz += fz
+            tix -= arm_i * cx
+            tiy -= arm_i * cy
+            tiz -= arm_i * cz
+            buf[c, j, 0] -= fx
+            buf[c, j, 1] -= fy
+            buf[c, j, 2] -= fz
+            buf[c, j, 3] -= arm_j * cx
+            buf[c, j, 4] -= arm_j * cy
+            buf[c, j, 5] -= arm_j * cz
+        buf[c, i, 0] += fix
+        buf[c, i, 1] += fiy
+        buf[c, i, 2] += fiz
+        buf[c, i, 3] += tix
+        buf[c, i, 4] += tiy
+        buf[c, i, 5] += tiz
+
+
 @njit(cache=True, fastmath=FAST, error_model="numpy", forceinline=True)
 def cohesive_contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, prm, dt, sx, sy, sz, flags, a_prev, damp_cap):
     """``laws.contact_force`` with cohesion and the two-step JKR radius, for the vectorised cohesive
@@ -250,43 +293,7 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
                     ratio = scratch[c, 8, k - k0] / min(kin[owner[k], 3], kin[neighbours[k], 3])
                     if ratio > worst:
                         worst = ratio
-            for i in range(r, r_end):
-                fix = 0.0
-                fiy = 0.0
-                fiz = 0.0
-                tix = 0.0
-                tiy = 0.0
-                tiz = 0.0
-                for k in range(row_start[i], row_start[i + 1]):
-                    q = k - k0
-                    j = neighbours[k]
-                    fx = scratch[c, 0, q]
-                    fy = scratch[c, 1, q]
-                    fz = scratch[c, 2, q]
-                    # torque on i: (-arm_i n) x F_t; on j: (arm_j n) x (-F_t)
-                    cx = scratch[c, 3, q]
-                    cy = scratch[c, 4, q]
-                    cz = scratch[c, 5, q]
-                    arm_i = scratch[c, 6, q]
-                    arm_j = scratch[c, 7, q]
-                    fix += fx
-                    fiy += fy
-                    fiz += fz
-                    tix -= arm_i * cx
-                    tiy -= arm_i * cy
-                    tiz -= arm_i * cz
-                    buf[c, j, 0] -= fx
-                    buf[c, j, 1] -= fy
-                    buf[c, j, 2] -= fz
-                    buf[c, j, 3] -= arm_j * cx
-                    buf[c, j, 4] -= arm_j * cy
-                    buf[c, j, 5] -= arm_j * cz
-                buf[c, i, 0] += fix
-                buf[c, i, 1] += fiy
-                buf[c, i, 2] += fiz
-                buf[c, i, 3] += tix
-                buf[c, i, 4] += tiy
-                buf[c, i, 5] += tiz
+            _scatter_block(c, r, r_end, k0, row_start, neighbours, scratch, buf)
             r = r_end
         worst_overlap[c] = worst if worst > overlap_limit else 0.0
 
@@ -383,42 +390,7 @@ def _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jk
                         excess = overlap_beyond_equilibrium(overlap, ri * rj / (ri + rj), prm)
                         if excess / r_min > worst:
                             worst = excess / r_min
-            for i in range(r, r_end):
-                fix = 0.0
-                fiy = 0.0
-                fiz = 0.0
-                tix = 0.0
-                tiy = 0.0
-                tiz = 0.0
-                for k in range(row_start[i], row_start[i + 1]):
-                    q = k - k0
-                    j = neighbours[k]
-                    fx = scratch[c, 0, q]
-                    fy = scratch[c, 1, q]
-                    fz = scratch[c, 2, q]
-                    cx = scratch[c, 3, q]
-                    cy = scratch[c, 4, q]
-                    cz = scratch[c, 5, q]
-                    arm_i = scratch[c, 6, q]
-                    arm_j = scratch[c, 7, q]
-                    fix += fx
-                    fiy += fy
-                    fiz += fz
-                    tix -= arm_i * cx
-                    tiy -= arm_i * cy
-                    tiz -= arm_i * cz
-                    buf[c, j, 0] -= fx
-                    buf[c, j, 1] -= fy
-                    buf[c, j, 2] -= fz
-                    buf[c, j, 3] -= arm_j * cx
-                    buf[c, j, 4] -= arm_j * cy
-                    buf[c, j, 5] -= arm_j * cz
-                buf[c, i, 0] += fix
-                buf[c, i, 1] += fiy
-                buf[c, i, 2] += fiz
-                buf[c, i, 3] += tix
-                buf[c, i, 4] += tiy
-                buf[c, i, 5] += tiz
+            _scatter_block(c, r, r_end, k0, row_start, neighbours, scratch, buf)
             r = r_end
         worst_overlap[c] = worst
 
