@@ -258,7 +258,7 @@ def _jkr_radius_two_steps(xi, r_eff, c, a_guess):
     """``_jkr_radius`` as two Newton steps from ``a_guess`` without a loop or an early return, for
     the vectorised cohesive pair loop: (a, sqrt(a), ok). Where ``_jkr_radius`` converges within these
     two steps (the usual case from the previous step's radius: one step and its check) the result
-    is its result to the last bit (the same arithmetic, chosen by selects); ok is 0 elsewhere (a new
+    is its result to the last bit (the same arithmetic, chosen arithmetically); ok is 0 elsewhere (a new
     neck, the fold, a slower convergence), and the pair is then evaluated by ``_jkr_radius`` itself."""
     fold = 0.25 * c * r_eff
     inv_r = 1.0 / r_eff
