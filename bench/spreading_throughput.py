@@ -127,15 +127,6 @@ def native_window(cfg, state, dt: float, step: int, steps: int, threads: int, ke
     positions, radii, velocities, spins = state
     sim = build_native(cfg, (positions, radii, velocities, spins), dt, step * dt, threads)
     sim.step(1)  # the first list, untimed (LAMMPS's setup is untimed too)
-    rebuild_s = [0.0]
-    rebuild = sim._rebuild  # a profile, not an API use
-
-    def timed_rebuild(sort: bool) -> None:
-        start = time.perf_counter()
-        rebuild(sort)
-        rebuild_s[0] += time.perf_counter() - start
-
-    sim._rebuild = timed_rebuild
     rebuilds0, n0 = sim.rebuild_count, sim.n_particles
     loop = None
     if kernels:  # compile the timed loop outside the window (it cannot be cached: it calls a C clock)

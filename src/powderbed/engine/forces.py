@@ -68,6 +68,17 @@ def dry_contact_force(nx, ny, nz, xi, vx, vy, vz, r_eff, prm, dt, sx, sy, sz, fl
     return fx, fy, fz, tx, ty, tz, sx, sy, sz, flags
 
 
+@njit(cache=True, inline="always")
+def _block_end(r, row_hi, row_start):
+    """End (exclusive) of the block of whole rows from row r: as many rows below row_hi as hold
+    at most PAIR_BLOCK pairs together (at least one row, however long)."""
+    r_end = r + 1
+    k0 = row_start[r]
+    while r_end < row_hi and row_start[r_end + 1] - k0 <= PAIR_BLOCK:
+        r_end += 1
+    return r_end
+
+
 @njit(cache=True, fastmath=FAST, inline="always")
 def _scatter_block(c, r, r_end, k0, row_start, neighbours, scratch, buf):
     """Add a block's per-pair results (scratch[c], rows r <= i < r_end, list entries from k0) to the
@@ -237,9 +248,7 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
         row_hi = bounds[c + 1]
         while r < row_hi:
             k0 = row_start[r]
-            r_end = r + 1
-            while r_end < row_hi and row_start[r_end + 1] - k0 <= PAIR_BLOCK:
-                r_end += 1
+            r_end = _block_end(r, row_hi, row_start)
             base = np.uint64(k0)
             deep = 0
             for q in range(row_start[r_end] - k0):
@@ -315,9 +324,7 @@ def _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jk
         row_hi = bounds[c + 1]
         while r < row_hi:
             k0 = row_start[r]
-            r_end = r + 1
-            while r_end < row_hi and row_start[r_end + 1] - k0 <= PAIR_BLOCK:
-                r_end += 1
+            r_end = _block_end(r, row_hi, row_start)
             base = np.uint64(k0)
             deep = 0
             again = 0
