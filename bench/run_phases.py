@@ -65,25 +65,17 @@ def segments(log: dict[str, np.ndarray], bin_s: float | None) -> list[tuple[str,
     """(phase, t_start, t_end) of each segment: the phases in the log's order, each cut every ``bin_s``.
 
     The interval between two log rows belongs to the phase of its later row (the phase the run was
-    in while it stepped there)."""
+    in while it stepped there) and to the bin of its midpoint; a segment is a run of consecutive
+    intervals with the same phase and bin, from its first row's time to its last row's."""
     t, phase = log["time_s"], log["phase"][1:]
-    runs = []  # (phase, first row, last row) of consecutive intervals in one phase
-    first = 0
-    for k in range(1, len(phase) + 1):
-        if k == len(phase) or phase[k] != phase[first]:
-            runs.append((str(phase[first]), first, k))
-            first = k
+    mid = 0.5 * (t[1:] + t[:-1])
+    bins = np.floor(mid / bin_s).astype(np.int64) if bin_s else np.zeros(mid.size, dtype=np.int64)
     out = []
-    for name, a, b in runs:
-        lo, hi = float(t[a]), float(t[b])
-        edges = [lo]
-        if bin_s:
-            cut = (math.floor(lo / bin_s + 1e-9) + 1) * bin_s
-            while cut < hi - 1e-9:
-                edges.append(cut)
-                cut += bin_s
-        edges.append(hi)
-        out += [(name, x, y) for x, y in zip(edges[:-1], edges[1:]) if y > x]
+    first = 0
+    for k in range(1, mid.size + 1):
+        if k == mid.size or phase[k] != phase[first] or bins[k] != bins[first]:
+            out.append((str(phase[first]), float(t[first]), float(t[k])))
+            first = k
     return out
 
 

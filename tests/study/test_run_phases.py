@@ -11,7 +11,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 import run_phases  # noqa: E402
 
 COLUMNS = ("step", "time_s", "phase", "n_particles", "wall_s")
-DT = 1e-4  # s per step: 500 steps per 0.05 s row
+DT = 0.05 / 500 * (1 - 1e-4)  # s per step: 500 steps per row, the log times drifting below 0.05 k as in a run
 
 
 def _write_log(run: Path, rates: dict[str, float], counts: dict[str, int], summary_wall=None) -> Path:
@@ -47,7 +47,7 @@ def test_each_phase_gets_its_own_rate_and_the_whole_run_adds_up(tmp_path):
     assert [r["phase"] for r in records] == ["deposition", "spreading", "relaxation", "whole run"]
     for name, rate in rates.items():
         assert by_phase[name]["particle_steps_per_s"] == pytest.approx(rate, rel=1e-12)
-    assert by_phase["deposition"]["t_start_s"] == 0.0 and by_phase["deposition"]["t_end_s"] == pytest.approx(0.2)
+    assert by_phase["deposition"]["t_start_s"] == 0.0 and by_phase["deposition"]["t_end_s"] == pytest.approx(0.2, rel=1e-3)
     assert by_phase["spreading"]["steps"] == 2000
     assert by_phase["relaxation"]["wall_s"] == pytest.approx(2 * 500 * 1000 / 4e6)
     whole = by_phase["whole run"]
@@ -61,9 +61,11 @@ def test_bins_cut_the_phases_and_a_second_run_gives_the_ratio(tmp_path):
     fast = _write_log(tmp_path / "fast", {"deposition": 4e6, "spreading": 2e6, "relaxation": 8e6}, counts)
     slow = _write_log(tmp_path / "slow", {"deposition": 2e6, "spreading": 1e6, "relaxation": 2e6}, counts)
     records = run_phases.profile(fast, bin_s=0.1, against=slow)
-    spans = [(r["phase"], r["t_start_s"], r["t_end_s"]) for r in records[:-1]]
-    assert spans == [("deposition", 0.0, 0.1), ("deposition", 0.1, 0.2), ("spreading", 0.2, 0.3),
-                     ("spreading", 0.3, 0.4), ("relaxation", 0.4, 0.5)]
+    # the bins cut at the log rows nearest the bin edges, never leaving an empty segment
+    assert [r["phase"] for r in records[:-1]] == ["deposition", "deposition", "spreading", "spreading", "relaxation"]
+    assert [r["t_start_s"] for r in records[:-1]] == pytest.approx([0, 0.1, 0.2, 0.3, 0.4], abs=1e-3)
+    assert [r["t_end_s"] for r in records[:-1]] == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5], abs=1e-3)
+    assert all(r["steps"] == 1000 for r in records[:-1])
     ratios = [r["wall_ratio_against_over_this"] for r in records[:-1]]
     assert ratios == pytest.approx([2, 2, 2, 2, 4], rel=1e-12)
     whole = records[-1]
@@ -77,7 +79,7 @@ def test_a_run_still_going_is_compared_with_the_same_part_of_the_other(tmp_path)
     lines = (going / "log.csv").read_text().splitlines()
     (going / "log.csv").write_text("\n".join(lines[:5]) + "\n")  # the header and the rows to t = 0.15 s
     whole = run_phases.profile(going, against=done)[-1]
-    assert whole["t_end_s"] == pytest.approx(0.15)
+    assert whole["t_end_s"] == pytest.approx(0.15, rel=1e-3)
     assert whole["wall_ratio_against_over_this"] == pytest.approx(2.0, rel=1e-12)
 
 
