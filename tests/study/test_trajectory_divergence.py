@@ -35,3 +35,11 @@ def test_identical_states_give_zero():
     a = _state([4, 3, 2, 1, 0], x, x, 1)
     (r,) = compare(a, dict(a), [10])
     assert r["max_dx_m"] == 0.0 and r["max_dw_rel"] == 0.0
+
+
+def test_a_thread_count_below_one_is_refused(tmp_path, capsys):
+    from trajectory_divergence import main
+
+    with pytest.raises(SystemExit):
+        main([str(tmp_path), "--other", str(tmp_path), "--threads", "0"])
+    assert "--threads 0 must be at least 1" in capsys.readouterr().err
