@@ -16,6 +16,17 @@ def test_versions_and_machine_are_those_of_this_process():
     assert p["libraries"]["numpy"] == np.__version__
     assert set(p["libraries"]) == set(prov.LIBRARIES)
     assert p["cpu_count"] >= 1 and p["python"].count(".") == 2
+    import llvmlite.binding as llvm
+    import numba
+
+    assert p["cpu_target"] == (numba.config.CPU_NAME or llvm.get_host_cpu_name()) and p["cpu_target"]
+
+
+def test_the_cpu_target_is_the_one_numba_is_told_to_compile_for(monkeypatch):
+    import numba
+
+    monkeypatch.setattr(numba.config, "CPU_NAME", "skylake")
+    assert prov._cpu_target() == "skylake"
 
 
 def test_commit_is_the_checkout_head_when_imported_from_git():

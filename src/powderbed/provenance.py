@@ -3,7 +3,10 @@
 ``provenance()`` gives powderbed's version and, when powderbed runs from a git checkout (an
 editable install, as the README sets up), the commit and whether the checkout had uncommitted
 changes; the versions of Python and of the libraries that compute results (NumPy, SciPy, numba,
-h5py); and the host's platform, CPU model and core count.
+h5py); and the host's platform, CPU model, core count and the CPU target numba compiles for
+(LLVM's name, e.g. ``znver4``): the same code and seed give the same layer to the bit on one target,
+while two targets can round differently and then diverge as two seeds do
+(bench/results/reference_full_d901c38/bit_identity_2threads.md).
 """
 
 from __future__ import annotations
@@ -52,6 +55,17 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def _cpu_target() -> str | None:
+    """The CPU target numba compiles the kernels for: ``NUMBA_CPU_NAME`` if set, else LLVM's host CPU."""
+    try:
+        import llvmlite.binding as llvm
+        import numba
+
+        return numba.config.CPU_NAME or llvm.get_host_cpu_name()
+    except Exception:  # noqa: BLE001 - a missing or unusual llvmlite must not stop a run
+        return None
+
+
 @functools.lru_cache(maxsize=1)
 def _static() -> dict:
     libraries = {}
@@ -61,7 +75,7 @@ def _static() -> dict:
         except PackageNotFoundError:
             libraries[name] = None
     return {"python": platform.python_version(), "libraries": libraries, "platform": platform.platform(),
-            "cpu": _cpu_model(), "cpu_count": os.cpu_count()}
+            "cpu": _cpu_model(), "cpu_target": _cpu_target(), "cpu_count": os.cpu_count()}
 
 
 def provenance() -> dict:

@@ -72,3 +72,11 @@ def test_layer_code_note_says_whether_the_commits_share_the_layer_code(tmp_path,
     assert f"cannot compare {'b' * 12}" in layer_code_note(results)
     one = StudyResults(study_dir=tmp_path, study={}, layers=results.layers[:1])
     assert layer_code_note(one) == ""
+
+
+def test_report_names_the_cpu_target_where_it_was_recorded(tmp_path):
+    origin = {**_origin("c" * 40, False), "cpu_target": "znver4"}
+    layers = [_layer(tmp_path, "g0_s1", {"threads": 2, "provenance": origin})]
+    page = _software_html(StudyResults(study_dir=tmp_path, study={"reference_diameter_um": 39.0, "layers": []},
+                                       layers=layers))
+    assert f"{CPU} (2 cores, target znver4)" in page

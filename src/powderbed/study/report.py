@@ -272,7 +272,8 @@ def software_table(results: StudyResults) -> tuple[list[dict], list[str], list[s
         libraries = origin.get("libraries") or {}
         key = (origin.get("commit") or "not a git checkout", origin.get("dirty"), origin.get("powderbed_version"),
                ", ".join(f"{name} {libraries[name]}" for name in sorted(libraries) if libraries[name]),
-               f"{origin.get('cpu', '?')} ({origin.get('cpu_count', '?')} cores)", origin.get("python"))
+               f"{origin.get('cpu', '?')} ({origin.get('cpu_count', '?')} cores"
+               + (f", target {origin['cpu_target']})" if origin.get("cpu_target") else ")"), origin.get("python"))
         groups.setdefault(key, []).append(layer.name)
         if layer.software_changed:
             changed.append(layer.name)
