@@ -51,42 +51,36 @@ def _stream_half(a, reps, lo, hi):
 
 
 @njit(cache=True, parallel=True)
-def _compute_both(a, reps):
+def _both(a, reps, compute):
+    """The two halves side by side on two threads (``compute``: the L1 loop, else the stream)."""
     out = np.zeros(2)
     half = a.shape[0] // 2
     for c in prange(2):
-        out[c] = _compute_half(a, reps, c * half, (c + 1) * half)
+        if compute:
+            out[c] = _compute_half(a, reps, c * half, (c + 1) * half)
+        else:
+            out[c] = _stream_half(a, reps, c * half, (c + 1) * half)
     return out
 
 
-@njit(cache=True, parallel=True)
-def _stream_both(a, reps):
-    out = np.zeros(2)
-    half = a.shape[0] // 2
-    for c in prange(2):
-        out[c] = _stream_half(a, reps, c * half, (c + 1) * half)
-    return out
-
-
-LOOPS = {"compute": (_compute_half, _compute_both, 4096, 20000),
-         "stream": (_stream_half, _stream_both, 4_000_000, 20)}
+LOOPS = {"compute": (_compute_half, True, 4096, 20000), "stream": (_stream_half, False, 4_000_000, 20)}
 
 
 def time_loop(name: str, scale: float = 1.0) -> dict:
     """One round of loop ``name``: the two halves one after the other, then side by side.
     ``scale`` shrinks the repetitions (a quick check)."""
-    half_fn, both_fn, n, reps = LOOPS[name]
+    half_fn, compute, n, reps = LOOPS[name]
     reps = max(1, int(reps * scale))
     a = np.random.default_rng(0).random(n)
     h = n // 2
     half_fn(a, 1, 0, h)
     numba.set_num_threads(2)
-    both_fn(a, 1)
+    _both(a, 1, compute)
     start = time.perf_counter()
     serial = half_fn(a, reps, 0, h) + half_fn(a, reps, h, n)
     serial_s = time.perf_counter() - start
     start = time.perf_counter()
-    parallel = both_fn(a, reps).sum()
+    parallel = _both(a, reps, compute).sum()
     parallel_s = time.perf_counter() - start
     if not np.isclose(serial, parallel, rtol=1e-12):
         raise RuntimeError(f"{name}: the two-thread sum {parallel} differs from the serial {serial}")
