@@ -178,9 +178,9 @@ def main(argv=None) -> list[dict]:
     records = profile(args.layer_dir, args.bin, args.against)
     if args.markdown:
         print(markdown(records))
-        if args.output:
-            for r in records:
-                emit(r, args.output)
+        if args.output:  # the JSON lines to the file only: stdout holds the table
+            with args.output.open("a") as fh:
+                fh.writelines(json.dumps(r) + "\n" for r in records)
     else:
         for r in records:
             emit(r, args.output)

@@ -91,6 +91,7 @@ def test_the_markdown_table_and_the_figure_are_written(tmp_path, capsys):
     run_phases.main([str(run), "--markdown", "-o", str(out), "--figure", str(fig)])
     table = capsys.readouterr().out
     assert "| spreading | 0.2-0.4 |" in table and "| whole run |" in table
+    assert "{" not in table  # the JSON lines go to the file only
     assert len(out.read_text().splitlines()) == 4
     assert fig.stat().st_size > 1000
 
