@@ -49,6 +49,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import re
 import statistics
 import sys
@@ -94,11 +95,13 @@ def _phase(cfg, t: float) -> str:
     return "spreading" if t < cfg.spreading_end_s() else "relaxation"
 
 
-def build_native(cfg, frame_or_powder, dt: float, time_s: float, threads: int) -> Simulation:
+def build_native(cfg, frame_or_powder, dt: float, time_s: float, threads: int,
+                 chunks_per_thread: int = 1) -> Simulation:
     """The scenario's Simulation holding the given particles at ``time_s`` (blade where the schedule puts it)."""
     positions, radii, velocities, spins = frame_or_powder
     sim, _ = simulation_at(cfg.with_updates({"numerics.threads": threads}), radii, positions, dt, time_s,
                            velocities, spins)
+    sim.chunks_per_thread = chunks_per_thread
     return sim
 
 
@@ -123,14 +126,15 @@ def window_state(cfg, layer_dir: Path, snapshots, t: float, dt: float, threads: 
     return sim.positions, sim.radii, sim.velocities, sim.angular_velocities, step
 
 
-def native_window(cfg, state, dt: float, step: int, steps: int, threads: int, kernels: bool) -> dict:
+def native_window(cfg, state, dt: float, step: int, steps: int, threads: int, kernels: bool,
+                  chunks_per_thread: int = 1) -> dict:
     positions, radii, velocities, spins = state
-    sim = build_native(cfg, (positions, radii, velocities, spins), dt, step * dt, threads)
+    sim = build_native(cfg, (positions, radii, velocities, spins), dt, step * dt, threads, chunks_per_thread)
     sim.step(1)  # the first list, untimed (LAMMPS's setup is untimed too)
     rebuilds0, n0 = sim.rebuild_count, sim.n_particles
     loop = None
     if kernels:  # compile the timed loop outside the window (it cannot be cached: it calls a C clock)
-        spare = build_native(cfg, (positions, radii, velocities, spins), dt, step * dt, threads)
+        spare = build_native(cfg, (positions, radii, velocities, spins), dt, step * dt, threads, chunks_per_thread)
         profile_in_loop(spare, 1)
     start = time.perf_counter()
     if kernels:
@@ -261,6 +265,10 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--gamma-mJ", type=float,
                     help="run the windows with this surface energy instead of the run's (the states stay the "
                          "run's: e.g. the dry contact law on a cohesive run's spreading configuration)")
+    ap.add_argument("--chunks-per-thread", type=int, default=1,
+                    help="native work chunks per thread (default 1; more let the tbb threading layer balance)")
+    ap.add_argument("--no-profile", action="store_true",
+                    help="time every native round as a plain run (no in-loop profile, no kernel shares)")
     ap.add_argument("-o", "--output", type=Path, help="also append the JSON lines to this file")
     args = ap.parse_args(argv)
     layer_dir = args.layer_dir
@@ -288,14 +296,18 @@ def main(argv=None) -> list[dict]:
 
     common = {"layer": str(layer_dir), "gamma_mJ_m2": cfg.material.surface_energy_mJ_m2, "dt_s": dt,
               "skin_um": args.skin_um, "run_gamma_mJ_m2": source_gamma,
-              "threads": args.threads, "steps": args.steps, "powderbed": powderbed.__version__}
+              "threads": args.threads, "chunks_per_thread": args.chunks_per_thread,
+              "threading_layer": os.environ.get("NUMBA_THREADING_LAYER", "default"),
+              "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"), "steps": args.steps,
+              "powderbed": powderbed.__version__}
     rates = {}
     for t in starts:
         *state, step = window_state(cfg, layer_dir, snapshots, t, dt, args.threads)
         runs = {"native": [], "lammps": [], "lammps_1type": []}
         for r in range(args.rounds):
             runs["native"].append(native_window(cfg, state, dt, step, args.steps, args.threads,
-                                                kernels=r == args.rounds - 1))
+                                                kernels=r == args.rounds - 1 and not args.no_profile,
+                                                chunks_per_thread=args.chunks_per_thread))
             if not args.no_peer:
                 runs["lammps"].append(lammps_window(cfg, state, dt, step, args.steps, args.threads))
                 runs["lammps_1type"].append(lammps_window(cfg, state, dt, step, args.steps, args.threads,

@@ -85,6 +85,30 @@ def test_results_do_not_depend_on_the_thread_count():
     np.testing.assert_allclose(two.velocities, one.velocities, rtol=0, atol=1e-9 * scale)
 
 
+def test_the_trajectory_depends_on_the_chunk_count_only_not_on_the_threads_that_run_the_chunks():
+    # 6 chunks on 1 thread and 3 chunks each on 2 threads are the same arithmetic, bit for bit
+    # (each chunk has its own force buffer, summed in chunk order), however the chunks are scheduled
+    serial = small_pour(threads=1)
+    serial.chunks_per_thread = 6
+    parallel = small_pour(threads=2)
+    parallel.chunks_per_thread = 3
+    plain = small_pour(threads=1)
+    for sim in (serial, parallel, plain):
+        sim.step(400)
+    assert serial.rebuild_count > 2
+    for name in ("positions", "velocities", "angular_velocities"):
+        np.testing.assert_array_equal(getattr(parallel, name), getattr(serial, name))
+    # more chunks change only the order of the force sums: round-off, not physics
+    np.testing.assert_allclose(serial.positions, plain.positions, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("value", [0, -1, 65, 2.0, None])
+def test_a_chunk_count_per_thread_outside_1_to_64_is_refused(value):
+    sim = small_pour(threads=1)
+    with pytest.raises(ValueError, match="chunks_per_thread"):
+        sim.chunks_per_thread = value
+
+
 def test_particles_leaving_the_removal_bounds_are_removed_and_counted():
     sim = Simulation(Material(), box_lo=(0, 0, -1e-3), box_hi=(1e-3, 1e-3, 1e-3))
     ids = sim.add_particles([[0.2e-3, 0.5e-3, 10e-6], [0.5e-3, 0.5e-3, 30e-6], [0.8e-3, 0.5e-3, 300e-6]],

@@ -149,6 +149,7 @@ class Simulation:
         self._list: PairList | None = None
         if dt is not None:
             self.dt = dt
+        self._chunks_per_thread = 1
         self.threads = threads
         if skin is not None and not (math.isfinite(skin) and skin > 0):
             raise ValueError(f"skin = {skin!r} must be a positive length in m")
@@ -205,6 +206,22 @@ class Simulation:
         if value is not None and not (isinstance(value, (int, np.integer)) and 1 <= value <= limit):
             raise ValueError(f"threads = {value!r} must be an integer from 1 to {limit} (NUMBA_NUM_THREADS)")
         self._threads_request = None if value is None else int(value)
+        if self._list is not None:
+            self._split_work()
+
+    @property
+    def chunks_per_thread(self) -> int:
+        """Work chunks per thread in each parallel kernel (default 1). More chunks let a
+        work-stealing threading layer (``tbb``) move work off a stalled core; each chunk keeps
+        its own force buffer, so a run stays deterministic for a given chunk count, but it
+        differs at round-off from a run with another chunk count."""
+        return self._chunks_per_thread
+
+    @chunks_per_thread.setter
+    def chunks_per_thread(self, value: int) -> None:
+        if not (isinstance(value, (int, np.integer)) and 1 <= value <= 64):
+            raise ValueError(f"chunks_per_thread = {value!r} must be an integer from 1 to 64")
+        self._chunks_per_thread = int(value)
         if self._list is not None:
             self._split_work()
 
@@ -500,11 +517,12 @@ class Simulation:
         """Share the pairs and the particles out over ``self.threads`` (with their buffers)."""
         lst = self._list
         n = len(self._p)
-        bounds, spans = neighbours.split_rows(lst.row_start, lst.neighbours, self.threads)
+        chunks = self.threads * self._chunks_per_thread
+        bounds, spans = neighbours.split_rows(lst.row_start, lst.neighbours, chunks)
         self._list = lst._replace(
-            bounds=bounds, spans=spans, part_bounds=np.linspace(0, n, self.threads + 1).astype(np.int64),
-            buf=np.zeros((self.threads, n, 6)),
-            scratch=np.zeros((self.threads, SCRATCH_FIELDS, scratch_width(lst.row_start))))
+            bounds=bounds, spans=spans, part_bounds=np.linspace(0, n, chunks + 1).astype(np.int64),
+            buf=np.zeros((chunks, n, 6)),
+            scratch=np.zeros((chunks, SCRATCH_FIELDS, scratch_width(lst.row_start))))
 
     # ---------------------------------------------------------------- stepping
     def _wall_cohesive(self) -> np.ndarray:
@@ -613,8 +631,12 @@ class Simulation:
     def _advance(self, n_steps: int, resume: bool, energy_limit: float):
         controls = StepControls(float(self._dt), float(self.max_overlap_fraction), 0.5 * self._skin,
                                 float(energy_limit))
-        return advance(n_steps, self.step_count, resume, self._p.bodies(), self._list, self._wall_set(),
-                       self._domain(), self._prm, self._cohesive, controls)
+        # one work chunk per schedule entry: the threading layer hands the chunks out one by one,
+        # so that ``tbb`` moves them to whichever thread is free (libgomp's static schedule deals
+        # them out in equal runs either way); the results do not depend on it
+        with numba.parallel_chunksize(1):
+            return advance(n_steps, self.step_count, resume, self._p.bodies(), self._list, self._wall_set(),
+                           self._domain(), self._prm, self._cohesive, controls)
 
     def _raise_unstable(self, status: int, detail: float) -> None:
         reason = {
