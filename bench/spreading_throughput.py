@@ -74,6 +74,7 @@ from powderbed.lammps.deck import DATA_FILE, DECK_FILE, Phase, build_deck, plan_
 from powderbed.lammps.model import radius_classes  # noqa: E402
 from powderbed.lammps.runtime import run_lammps  # noqa: E402
 from powderbed.scenarios.spreading import generate_powder, simulation_at, time_step  # noqa: E402
+from powderbed.threading_layer import active_layer  # noqa: E402
 
 #: LAMMPS timing-breakdown rows (section name, share of the loop time in %)
 _BREAKDOWN = re.compile(r"^(Pair|Neigh|Comm|Modify|Output|Other)\s*\|.*\|\s*([0-9.]+)\s*$")
@@ -147,7 +148,7 @@ def native_window(cfg, state, dt: float, step: int, steps: int, threads: int, ke
     n_mean = 0.5 * (n0 + sim.n_particles)
     out = {"engine": "native", "wall_s": wall, "particle_steps_per_s": n_mean * steps / wall,
            "rebuilds_per_1000_steps": 1000.0 * (sim.rebuild_count - rebuilds0) / steps,
-           "n_particles": n_mean, "removed": sim.removed_count}
+           "n_particles": n_mean, "removed": sim.removed_count, "threading_layer": active_layer()}
     if kernels:
         # The pair and per-particle kernels as timed in the loop. Timed alone on the final state
         # (a frozen state, called again and again), the walls' part of the per-particle kernel is
@@ -297,7 +298,6 @@ def main(argv=None) -> list[dict]:
     common = {"layer": str(layer_dir), "gamma_mJ_m2": cfg.material.surface_energy_mJ_m2, "dt_s": dt,
               "skin_um": args.skin_um, "run_gamma_mJ_m2": source_gamma,
               "threads": args.threads, "chunks_per_thread": args.chunks_per_thread,
-              "threading_layer": os.environ.get("NUMBA_THREADING_LAYER", "default"),
               "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"), "steps": args.steps,
               "powderbed": powderbed.__version__}
     rates = {}

@@ -42,15 +42,16 @@ def parse_variant(text: str) -> tuple[str, int]:
     return layer, int(chunks)
 
 
+def _layer_of(records: list[dict]) -> str | None:
+    return next((r.get("threading_layer") for r in records if r.get("threading_layer")), None)
+
+
 def variant_environment(layer: str) -> dict:
     """The process environment of a variant's turn."""
     env = dict(os.environ)
     for key in ("OMP_WAIT_POLICY", "NUMBA_THREADING_LAYER"):
         env.pop(key, None)
     env["NUMBA_THREADING_LAYER"] = "tbb" if layer == "tbb" else "omp"
-    if layer == "tbb":  # the PyPI wheel puts libtbb.so.12 in the environment's lib/, off the loader's path
-        env["LD_LIBRARY_PATH"] = os.pathsep.join(filter(None, [str(Path(sys.prefix) / "lib"),
-                                                               env.get("LD_LIBRARY_PATH")]))
     env.update(LAYERS[layer])
     return env
 
@@ -65,7 +66,12 @@ def run_turn(layer_dir: Path, at: list[float], steps: int, threads: int, layer: 
         done = subprocess.run(cmd, env=variant_environment(layer), capture_output=True, text=True)
         if done.returncode != 0:
             raise SystemExit(f"turn {layer}:{chunks} failed:\n{done.stderr[-2000:]}")
-        return [r for r in map(json.loads, out.read_text().splitlines()) if not r.get("summary")]
+        records = [r for r in map(json.loads, out.read_text().splitlines()) if not r.get("summary")]
+        wanted = "tbb" if layer == "tbb" else "omp"
+        if _layer_of(records) != wanted:
+            raise SystemExit(f"turn {layer}:{chunks} ran on numba's {_layer_of(records)!r} layer, not {wanted!r}: "
+                             f"install the tbb wheel (pip install tbb) or libgomp")
+        return records
 
 
 def main(argv=None) -> list[dict]:

@@ -7,6 +7,7 @@ try:
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+unknown"
 
+import powderbed.threading_layer  # noqa: E402,F401  (before numba loads a threading layer)
 from powderbed.materials import Material  # noqa: E402
 
 __all__ = ["Material", "__version__"]

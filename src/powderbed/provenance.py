@@ -79,8 +79,11 @@ def _static() -> dict:
 
 
 def provenance() -> dict:
-    """Version, source commit (with a dirty flag), library versions and machine of this process."""
-    return {"powderbed_version": __version__, **source_commit(), **_static()}
+    """Version, source commit (with a dirty flag), library versions and machine of this process, and
+    numba's threading layer (None before the first parallel loop): it sets the speed, never a result."""
+    from powderbed.threading_layer import active_layer
+
+    return {"powderbed_version": __version__, **source_commit(), **_static(), "threading_layer": active_layer()}
 
 
 #: the code that computes a spreading layer and its analysis on the native engine, as git pathspecs

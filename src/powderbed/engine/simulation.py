@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import warnings
 from collections.abc import Callable
 from dataclasses import asdict, fields
 
@@ -46,6 +44,7 @@ from powderbed.engine.structures import PAIR_LIST_STATE_FIELDS, Domain, PairList
 from powderbed.engine.walls import BladeWall, PlaneWall, wall_arrays, walls_from_arrays
 from powderbed.io.frame import Box, ParticleFrame
 from powderbed.materials import GRAVITY, Material
+from powderbed.threading_layer import check_layer
 
 logger = logging.getLogger("powderbed.engine")
 
@@ -70,32 +69,6 @@ CELL_FRACTION = 1.0
 #: blade pushed the cohesive heap: with the SPEC's soft E = 2.3 MPa, a load of 1 uN on a 12 um
 #: particle is a quasi-static overlap of 0.06 R, no instability (docs/engine.md, stability guard)
 DEFAULT_MAX_OVERLAP_FRACTION = 0.25
-
-# Prefer OpenMP (libgomp); numba otherwise falls back silently to the slow workqueue.
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
-# libgomp's default spin-wait (300000 spins) lets a waiting thread burn the core its
-# partner needs when the machine is shared: a 2-thread run on a busy 2-core machine was
-# 4x slower than with 1000 spins. On a quiet machine 1000 spins are too few to bridge the
-# gaps between the engine's parallel regions (2 threads: 8.5e6 particle-steps/s against
-# 1.04e7 with 10000 and 1.10e7 with 100000), so 10000 is the compromise. Read by libgomp
-# when numba first loads it; OMP_WAIT_POLICY or GOMP_SPINCOUNT set by the user win.
-if "OMP_WAIT_POLICY" not in os.environ:
-    os.environ.setdefault("GOMP_SPINCOUNT", "10000")
-
-_threading_checked = False
-
-
-def _check_threading_layer() -> str:
-    global _threading_checked
-    layer = numba.threading_layer()
-    if not _threading_checked:
-        _threading_checked = True
-        logger.info("numba threading layer: %s", layer)
-        if layer == "workqueue":
-            warnings.warn("numba uses the 'workqueue' threading layer (about 30 % slower than OpenMP); "
-                          "install the system libgomp (apt-get install libgomp1) to get 'omp'", stacklevel=3)
-    return layer
 
 
 def _as_array(value, shape, name: str) -> np.ndarray:
@@ -599,7 +572,7 @@ class Simulation:
                 raise ValueError(f"particles overlap by {worst:.3g} of the smaller radius before the run (limit "
                                  f"max_overlap_fraction = {self.max_overlap_fraction:g}): place them without overlap "
                                  f"(e.g. powderbed.scenarios.generation.place_without_overlap)")
-        _check_threading_layer()
+        check_layer()
         energy = self._available_energy()
         energy_limit = self.energy_growth_limit * energy if energy > 0 else np.inf
         done = 0
