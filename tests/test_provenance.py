@@ -69,3 +69,15 @@ def test_layer_code_changes_lists_the_engine_files_a_commit_touched():
 
 def test_layer_code_changes_of_an_unknown_commit_is_unknown():
     assert prov.layer_code_changes("0" * 40, "1" * 40) is None
+
+
+def test_a_resume_on_another_cpu_target_is_flagged_but_another_threading_layer_is_not(monkeypatch):
+    from powderbed.scenarios import rundir
+
+    now = prov.provenance()
+    assert now["threading_layer"] in ("tbb", "omp", "workqueue")
+    assert "provenance_at_finish" not in rundir._provenance_entries({"provenance": dict(now)})
+    other_layer = dict(now, threading_layer="workqueue" if now["threading_layer"] != "workqueue" else "omp")
+    assert "provenance_at_finish" not in rundir._provenance_entries({"provenance": other_layer})
+    other_cpu = dict(now, cpu_target="skylake" if now["cpu_target"] != "skylake" else "znver4")
+    assert rundir._provenance_entries({"provenance": other_cpu})["provenance_at_finish"] == now

@@ -80,7 +80,7 @@ def _static() -> dict:
 
 def provenance() -> dict:
     """Version, source commit (with a dirty flag), library versions and machine of this process, and
-    numba's threading layer (None before the first parallel loop): it sets the speed, never a result."""
+    numba's threading layer (``threading_layer``; it sets the speed, never a result)."""
     from powderbed.threading_layer import active_layer
 
     return {"powderbed_version": __version__, **source_commit(), **_static(), "threading_layer": active_layer()}

@@ -29,6 +29,7 @@ import warnings
 from importlib.metadata import PackageNotFoundError, files
 
 import numba
+import numpy as np
 
 logger = logging.getLogger(__name__)
 
@@ -70,12 +71,19 @@ def configure() -> list[str]:
     return priority
 
 
-def active_layer() -> str | None:
-    """The layer numba loaded, or None before the first parallel loop ran."""
+@numba.njit(cache=True, parallel=True)
+def _first_parallel_loop(out):
+    for i in numba.prange(out.shape[0]):
+        out[i] = i
+
+
+def active_layer() -> str:
+    """The layer numba runs parallel loops on, loading it now if no parallel loop has run yet."""
     try:
         return numba.threading_layer()
-    except ValueError:
-        return None
+    except ValueError:  # numba loads a layer at the first parallel loop
+        _first_parallel_loop(np.zeros(1))
+        return numba.threading_layer()
 
 
 _checked = False

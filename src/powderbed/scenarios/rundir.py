@@ -307,13 +307,18 @@ class RunDir:
 def _provenance_entries(metadata: dict) -> dict[str, Any]:
     """``provenance``: the software and machine the run started with (None for a run started before
     powderbed recorded it); ``provenance_at_finish`` as well when a resumed run finished with another
-    commit, a changed checkout or other library versions."""
+    commit, a changed checkout, other library versions or on another machine or CPU target (which can
+    round differently). The threading layer is not compared: it changes the speed, not the result."""
     started = metadata.get("provenance")
     now = provenance()
     entries: dict[str, Any] = {"provenance": started}
-    if started != now:
+    if _without_layer(started) != _without_layer(now):
         entries["provenance_at_finish"] = now
     return entries
+
+
+def _without_layer(origin: dict | None) -> dict | None:
+    return None if origin is None else {k: v for k, v in origin.items() if k != "threading_layer"}
 
 
 def run_summary(cfg: ScenarioConfig, metadata: dict, *, n_particles: int, removed: int, steps: int, dt: float,
