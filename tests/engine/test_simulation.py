@@ -102,6 +102,20 @@ def test_the_trajectory_depends_on_the_chunk_count_only_not_on_the_threads_that_
     np.testing.assert_allclose(serial.positions, plain.positions, rtol=0, atol=1e-15)
 
 
+def test_a_state_keeps_the_chunk_count_so_the_resume_is_bit_identical():
+    reference = small_pour(threads=1)
+    reference.chunks_per_thread = 4
+    reference.step(400)
+    first = small_pour(threads=1)
+    first.chunks_per_thread = 4
+    first.step(200)
+    resumed = Simulation.from_state(copy.deepcopy(first.get_state()), threads=1)
+    assert resumed.chunks_per_thread == 4
+    resumed.step(200)
+    np.testing.assert_array_equal(resumed.positions, reference.positions)
+    np.testing.assert_array_equal(resumed.velocities, reference.velocities)
+
+
 @pytest.mark.parametrize("value", [0, -1, 65, 2.0, None])
 def test_a_chunk_count_per_thread_outside_1_to_64_is_refused(value):
     sim = small_pour(threads=1)

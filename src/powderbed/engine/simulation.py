@@ -673,6 +673,8 @@ class Simulation:
             for key in LIST_STATE_KEYS:
                 state[f"list_{key}"] = getattr(self._list, key).copy()
             state["list_reach"] = float(self._list.reach)
+        # the chunk count sets the order of the force sums: a resume needs the same
+        state["chunks_per_thread"] = self._chunks_per_thread
         return state
 
     @classmethod
@@ -690,6 +692,7 @@ class Simulation:
                   skin=None if math.isnan(skin) else skin,
                   max_overlap_fraction=float(state["max_overlap_fraction"]),
                   energy_growth_limit=float(state["energy_growth_limit"]))
+        sim._chunks_per_thread = int(state.get("chunks_per_thread", 1))  # set before the list is installed
         sim.step_count = int(state["step_count"])
         sim._time_origin = float(state["time"])
         sim._step_origin = int(state.get("step_origin", sim.step_count))
