@@ -487,7 +487,7 @@ class Simulation:
         self._split_work()
 
     def _split_work(self) -> None:
-        """Share the pairs and the particles out over ``self.threads`` (with their buffers)."""
+        """Share the pairs and the particles out over threads x chunks_per_thread chunks (with their buffers)."""
         lst = self._list
         n = len(self._p)
         chunks = self.threads * self._chunks_per_thread
