@@ -1,7 +1,7 @@
 """Time the engine's two per-step kernels alone on the settled bed (profile of issue 2).
 
     python bench/engine_kernels.py [--n 20000] [--threads T] [--cohesion] [--repeats 30] [--rounds 7]
-    python bench/engine_kernels.py --from-run LAYER_DIR --at 0.4 [--gamma-mJ 0] [--threads T] ...
+    python bench/engine_kernels.py --from-run LAYER_DIR --at 0.4 [--gamma-mJ 0] [--threads T] [--walls] ...
 
 Builds the settled bed of ``engine_throughput.py`` (cached in ``bench/.cache``), runs a
 few steps, then times ``forces.pair_forces`` (all pair contacts into the per-thread
@@ -16,7 +16,9 @@ are a step of the real loop (``advance`` adds no per-step work of its own).
 ``bench/spreading_throughput.py`` sets up its windows: the snapshot at ``--at`` s, or the nearest
 earlier one stepped there, then 200 steps); ``--gamma-mJ`` runs them with another surface energy
 on that state (e.g. the dry, vectorised law on a cohesive run's bonded heap: the same pairs, the
-other loop). The line then also gives the share of listed pairs in contact.
+other loop). The line then also gives the share of listed pairs in contact. ``--walls`` adds the
+walls' part of the per-particle kernel, each wall's alone (its time with that wall only, less its
+time with none, in the same rounds) and each wall's contacts.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from powderbed import Material  # noqa: E402
 from powderbed.engine import PlaneWall, Simulation  # noqa: E402
 from powderbed.engine.forces import pair_forces  # noqa: E402
 from powderbed.engine.integrator import finish_step  # noqa: E402
+from powderbed.engine.walls import KIND_PLANE, wall_contact  # noqa: E402
 
 
 @njit
@@ -55,13 +58,16 @@ def _repeat_finish(k, args):
         finish_step(*args)
 
 
-def time_kernels(sim: Simulation, threads: int, repeats: int, rounds: int, walls: bool = False) -> dict:
+def time_kernels(sim: Simulation, threads: int, repeats: int, rounds: int, walls: bool = False,
+                 each_wall: bool = False) -> dict:
     """Time ``pair_forces`` and ``finish_step`` on the current state of ``sim`` (a profile, not an API use).
 
     Each of ``rounds`` rounds calls each kernel ``repeats`` times in a compiled loop, from the same
     state (restored before every round). Returns n, listed_pairs and the seconds per call of each
     round: pair_s, finish_s and, with ``walls``, finish_no_walls_s (``finish_step`` with no wall,
-    so finish_s - finish_no_walls_s is the walls' share).
+    so finish_s - finish_no_walls_s is the walls' share). With ``each_wall`` also
+    finish_wall_<k>_s: ``finish_step`` with wall k alone (its history copied, so the run's own
+    arrays are not touched), so that finish_wall_k_s - finish_no_walls_s is wall k's share.
     """
     sim.step(0)
     sim._ensure_list()
@@ -85,6 +91,17 @@ def time_kernels(sim: Simulation, threads: int, repeats: int, rounds: int, walls
     with_walls = finish_args(sim._wall_kind, sim._wall_geometry, sim._wall_velocity, sim._wall_cohesive())
     no_walls = finish_args(sim._wall_kind[:0], sim._wall_geometry[:0], sim._wall_velocity[:0],
                            sim._wall_cohesive()[:0])
+    walls = walls or each_wall
+    n_walls = len(sim._wall_kind) if each_wall else 0
+
+    def one_wall(k):
+        # contiguous copies of wall k's history (a strided view would compile another finish_step)
+        args = list(finish_args(sim._wall_kind[k:k + 1].copy(), sim._wall_geometry[k:k + 1].copy(),
+                                sim._wall_velocity[k:k + 1].copy(), sim._wall_cohesive()[k:k + 1].copy()))
+        args[16] = np.ascontiguousarray(p.wall_spring[:, k:k + 1])
+        args[17] = np.ascontiguousarray(p.wall_flags[:, k:k + 1])
+        args[18] = np.ascontiguousarray(p.wall_radius_jkr[:, k:k + 1])
+        return tuple(args)
     state = [a for a in (p.kinematics, p.velocities, p.omegas, p.wall_spring, p.wall_flags, p.wall_radius_jkr,
                          lst.spring, lst.flags, lst.radius_jkr, lst.buf)]
     saved = [a.copy() for a in state]
@@ -97,13 +114,19 @@ def time_kernels(sim: Simulation, threads: int, repeats: int, rounds: int, walls
     _repeat_finish(1, with_walls)
     if walls:
         _repeat_finish(1, no_walls)
-    out = {"n": n, "listed_pairs": listed, "pair_s": [], "finish_s": [], "finish_no_walls_s": []}
+    for k in range(n_walls):
+        restore()
+        _repeat_finish(1, one_wall(k))
+    out = {"n": n, "listed_pairs": listed, "pair_s": [], "finish_s": [], "finish_no_walls_s": [],
+           **{f"finish_wall_{k}_s": [] for k in range(n_walls)}}
     for _ in range(rounds):
-        for key, kernel, args in (("pair_s", _repeat_pairs, pair_args), ("finish_s", _repeat_finish, with_walls),
-                                  ("finish_no_walls_s", _repeat_finish, no_walls)):
-            if key == "finish_no_walls_s" and not walls:
-                continue
+        turns = [("pair_s", _repeat_pairs, lambda: pair_args), ("finish_s", _repeat_finish, lambda: with_walls)]
+        if walls:
+            turns.append(("finish_no_walls_s", _repeat_finish, lambda: no_walls))
+        turns += [(f"finish_wall_{k}_s", _repeat_finish, lambda k=k: one_wall(k)) for k in range(n_walls)]
+        for key, kernel, make_args in turns:
             restore()
+            args = make_args()
             start = time.perf_counter()
             kernel(repeats, args)
             out[key].append((time.perf_counter() - start) / repeats)
@@ -140,6 +163,25 @@ def _contact_share(sim: Simulation) -> float:
     return float((gap < 0).mean()) if gap.size else 0.0
 
 
+def _wall_split(sim: Simulation, timing: dict) -> dict:
+    """The walls' part of ``finish_step`` (ns per particle, medians over the rounds), each wall alone, and
+    each wall's contacts (particles overlapping it) and particles within the interaction reach of it."""
+    n = timing["n"]
+    none = statistics.median(timing["finish_no_walls_s"])
+    kin = sim._p.kinematics
+    out = {"particle_ns_no_walls": round(none / n * 1e9, 2),
+           "walls_ns_per_particle": round((statistics.median(timing["finish_s"]) - none) / n * 1e9, 2)}
+    for k in range(len(sim._wall_kind)):
+        alone = statistics.median(timing[f"finish_wall_{k}_s"])
+        overlap = np.array([wall_contact(sim._wall_kind[k], sim._wall_geometry[k], x, y, z, r)[0]
+                            for x, y, z, r in kin[:, :4]])
+        name = f"wall_{k}_{'plane' if sim._wall_kind[k] == KIND_PLANE else 'blade'}"
+        out[f"{name}_ns_per_particle"] = round((alone - none) / n * 1e9, 2)
+        out[f"{name}_contacts"] = int((overlap > 0).sum())
+        out[f"{name}_within_reach"] = int((overlap > -sim._list.reach).sum())
+    return out
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=20000, help="number of particles (default 20000)")
@@ -151,6 +193,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--from-run", type=Path, help="a layer directory of a spreading run with snapshots")
     ap.add_argument("--at", type=float, default=0.4, help="with --from-run: simulated time of the state (s)")
     ap.add_argument("--gamma-mJ", type=float, help="with --from-run: surface energy to time instead of the run's")
+    ap.add_argument("--walls", action="store_true",
+                    help="also split the per-particle kernel's time by wall (each wall alone, and none)")
     args = ap.parse_args(argv)
     for name in ("n", "threads", "repeats", "rounds"):
         if getattr(args, name) < 1:
@@ -172,7 +216,7 @@ def main(argv=None) -> dict:
         sim.add_wall(PlaneWall(z=0.0))
         sim.add_particles(positions, radii)
         sim.step(20)
-    timing = time_kernels(sim, args.threads, args.repeats, args.rounds)
+    timing = time_kernels(sim, args.threads, args.repeats, args.rounds, walls=args.walls, each_wall=args.walls)
     n, listed = timing["n"], timing["listed_pairs"]
     pair_s, finish_s = timing["pair_s"], timing["finish_s"]
     pair, finish = statistics.median(pair_s), statistics.median(finish_s)
@@ -185,6 +229,8 @@ def main(argv=None) -> dict:
               "min_particle_ns_per_particle": round(min(finish_s) / n * 1e9, 2),
               "kernels_particle_steps_per_s": round(n / (pair + finish)),
               "rounds": args.rounds, "repeats": args.repeats, "threading_layer": numba.threading_layer(), **extra}
+    if args.walls:
+        result.update(_wall_split(sim, timing))
     print(json.dumps(result), flush=True)
     return result
 
