@@ -382,6 +382,20 @@ def test_an_interrupted_study_exits_with_the_signal_code():
     assert StudyInterrupted("x").exit_code == 130
 
 
+def test_layers_stopped_by_a_signal_to_their_worker_alone_are_reported_as_interrupted_not_failed():
+    from powderbed.study.runner import StudyError, StudyInterrupted, raise_for_unfinished
+
+    raise_for_unfinished({"g0_s1": ("done", {})})  # all finished: nothing to say
+    with pytest.raises(StudyInterrupted, match="1 layer.s. interrupted, with a checkpoint: g0.5_s1; rerun the same") as e:
+        raise_for_unfinished({"g0_s1": ("done", {}), "g0.5_s1": ("interrupted", "checkpoint written; rerun to resume")})
+    assert e.value.exit_code == 130 and "error.txt" not in str(e.value)
+    with pytest.raises(StudyError, match=r"1 layer\(s\) failed \(g0_s1: ValueError: bad\)\. Tracebacks are in "
+                                         r"layers/<name>/error.txt\. 1 layer\(s\) interrupted, with a checkpoint: "
+                                         r"g0.5_s1\.") as e:
+        raise_for_unfinished({"g0_s1": ("failed", "ValueError: bad"), "g0.5_s1": ("interrupted", "checkpoint")})
+    assert not isinstance(e.value, StudyInterrupted)
+
+
 def test_a_study_worker_that_gets_sigterm_checkpoints_its_layer(fast_config, tmp_path):
     import multiprocessing as mp
     from queue import Empty

@@ -438,6 +438,10 @@ def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, consol
         raise KeyboardInterrupt
 
     previous_sigterm = signal.signal(signal.SIGTERM, on_sigterm)
+    # A shell starts a background job (`powderbed study ... &`, nohup) with SIGINT ignored; Python then
+    # never raises KeyboardInterrupt and `kill -INT` would not stop the study. The study is not in the
+    # terminal's foreground group then, so Ctrl-C at that terminal still does not reach it.
+    previous_sigint = signal.signal(signal.SIGINT, signal.default_int_handler)
     last_status = time.monotonic()
 
     def handle(kind: str, name: str, payload: Any) -> None:
@@ -510,13 +514,26 @@ def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, consol
     finally:
         console.print()
         signal.signal(signal.SIGTERM, previous_sigterm)
+        signal.signal(signal.SIGINT, previous_sigint)
         queue.close()
-    failed = {name: payload for name, (kind, payload) in outcomes.items() if kind != "done"}
+    raise_for_unfinished(outcomes)
+
+
+def raise_for_unfinished(outcomes: dict[str, tuple[str, Any]]) -> None:
+    """Raise for the layers of ``outcomes`` (name -> (kind, message) from the workers) that did not
+    finish: StudyError naming the failed ones (and any interrupted beside them), or StudyInterrupted
+    when layers were only interrupted (a signal sent to their worker alone: they wrote a checkpoint)."""
+    failed = {name: message for name, (kind, message) in outcomes.items() if kind == "failed"}
+    stopped = sorted(name for name, (kind, _) in outcomes.items() if kind == "interrupted")
+    resume = f"interrupted, with a checkpoint: {', '.join(stopped)}" if stopped else ""
     if failed:
         lines = "; ".join(f"{name}: {message}" for name, message in failed.items())
-        raise StudyError(f"{len(failed)} layer(s) did not finish ({lines}). Tracebacks are in "
-                         "layers/<name>/error.txt; finished layers are kept, rerun to retry the others.",
-                         bad_input=False)
+        raise StudyError(f"{len(failed)} layer(s) failed ({lines}). Tracebacks are in layers/<name>/error.txt. "
+                         + (f"{len(stopped)} layer(s) {resume}. " if stopped else "")
+                         + "Finished layers are kept; rerun to retry the others.", bad_input=False)
+    if stopped:
+        raise StudyInterrupted(f"study interrupted: {len(stopped)} layer(s) {resume}; rerun the same command "
+                               "to resume")
 
 
 _ACTION_TEXT = {"simulate": "simulation started", "resume": "simulation resumed from its checkpoint",
