@@ -383,10 +383,11 @@ ref = [p.velocities.copy(), p.omegas.copy(), p.kinematics.copy(), p.wall_spring.
 for a, s_ in zip(state, saved): a[...] = s_
 rep_guard(1, *gargs())
 got = [p.velocities, p.omegas, p.kinematics, p.wall_spring, p.wall_flags]
-print("bit-identical after one step:", all(np.array_equal(x, y) for x, y in zip(ref, got)),
-      all((np.signbit(x) == np.signbit(y)).all() for x, y in zip(ref[:3], got[:3])))
+# (the engine variant writes copies of the wall history, so only the kinematics are compared)
+print("velocities, spins, positions bit-identical after one step:",
+      all(np.array_equal(x, y) and (np.signbit(x) == np.signbit(y)).all() for x, y in zip(ref[:3], got[:3])))
 res = {k: [] for k in A}
-for r in range(9):
+for r in range(int(__import__("os").environ.get("ROUNDS", "9"))):
     for k in A:
         for a, s in zip(state, saved): a[...] = s
         if k == "guard":
