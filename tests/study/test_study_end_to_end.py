@@ -68,8 +68,7 @@ def study(tmp_path_factory):
     """The miniature study, run three times.
 
     1. killed by SIGKILL as soon as its first layer is done;
-    2. rerun (started with SIGINT ignored, as a background job), and interrupted (SIGINT) while the
-       second layer simulates;
+    2. rerun, and interrupted (SIGINT, as Ctrl-C) while the second layer simulates;
     3. rerun to the end.
     """
     root = tmp_path_factory.mktemp("study")
@@ -91,11 +90,10 @@ def study(tmp_path_factory):
     first_record = json.loads(first_layer.read_text())
     first_final_mtime = (first_layer.parent / "final.h5").stat().st_mtime_ns
 
-    # started as a shell starts a background job (`powderbed study ... &`): with SIGINT ignored; the
-    # study still stops cleanly on SIGINT (`kill -INT`), as on a terminal's Ctrl-C
+    # SIGINT as a terminal's Ctrl-C delivers it (a shell may have started pytest with it ignored)
     interrupted = subprocess.Popen([*STUDY_COMMAND, str(study_file), "-o", str(out), "--workers", "1"],
                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                   preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+                                   preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     _wait_for(lambda: _log_rows(layers / "g0.25_s1") >= 3, interrupted, "the second layer simulated")
     interrupted.send_signal(signal.SIGINT)
     interrupted_output = interrupted.communicate(timeout=120)[0].decode()

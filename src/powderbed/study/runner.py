@@ -438,10 +438,6 @@ def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, consol
         raise KeyboardInterrupt
 
     previous_sigterm = signal.signal(signal.SIGTERM, on_sigterm)
-    # A shell starts a background job (`powderbed study ... &`, nohup) with SIGINT ignored; Python then
-    # never raises KeyboardInterrupt and `kill -INT` would not stop the study. The study is not in the
-    # terminal's foreground group then, so Ctrl-C at that terminal still does not reach it.
-    previous_sigint = signal.signal(signal.SIGINT, signal.default_int_handler)
     last_status = time.monotonic()
 
     def handle(kind: str, name: str, payload: Any) -> None:
@@ -514,7 +510,6 @@ def _execute(tasks: list[LayerTask], n_workers: int, view: StudyProgress, consol
     finally:
         console.print()
         signal.signal(signal.SIGTERM, previous_sigterm)
-        signal.signal(signal.SIGINT, previous_sigint)
         queue.close()
     raise_for_unfinished(outcomes)
 
