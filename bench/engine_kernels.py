@@ -77,7 +77,7 @@ def time_kernels(sim: Simulation, threads: int, repeats: int, rounds: int, walls
     n, listed = len(p), int(lst.neighbours.size)
     n_chunks = lst.part_bounds.shape[0] - 1
     pair_args = (p.kinematics, lst.row_start, lst.neighbours, lst.owner, lst.spring, lst.flags,
-                 lst.radius_jkr, lst.bounds, lst.buf, lst.scratch, sim._prm, sim._cohesive, lst.reach,
+                 lst.radius_jkr, lst.bounds, lst.buf, lst.scratch, lst.gathered, sim._prm, sim._cohesive, lst.reach,
                  dt, sim._box.periodic, sim._box.lengths, sim.max_overlap_fraction, np.zeros(lst.bounds.size - 1))
 
     def finish_args(wall_kind, wall_geometry, wall_velocity, wall_cohesive):

@@ -81,7 +81,7 @@ def _timed_steps(n_steps, resume_after_drift, b, q, w, g, prm, cohesive, c, time
     for step in range(n_steps):
         t0 = _now(ts)
         pair_forces(kin, q.row_start, q.neighbours, q.owner, q.spring, q.flags, q.radius_jkr, q.bounds, q.buf,
-                    q.scratch, prm, cohesive, q.reach, dt, g.periodic, g.lengths, c.overlap_limit, worst_pair)
+                    q.scratch, q.gathered, prm, cohesive, q.reach, dt, g.periodic, g.lengths, c.overlap_limit, worst_pair)
         t1 = _now(ts)
         start_next = step < n_steps - 1
         check_energy = (row0 + step + 1) % ENERGY_CHECK_EVERY == 0

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from powderbed import Material
-from powderbed.engine.forces import PAIR_BLOCK, SCRATCH_FIELDS, _pair_rows, pair_forces, scratch_width
+from powderbed.engine.forces import (GATHER_FIELDS, PAIR_BLOCK, SCRATCH_FIELDS, _pair_rows, pair_forces,
+                                     scratch_width)
 from powderbed.engine.laws import FLAG_TOUCH, law_parameters
 from powderbed.engine.neighbours import split_rows
 
@@ -71,9 +72,10 @@ def test_vectorised_pair_loop_matches_the_scalar_loop(chunks):
     spring_v, flags_v = spring.copy(), flags.copy()
     buf = np.zeros((chunks, n, 6))
     scratch = np.zeros((chunks, SCRATCH_FIELDS, scratch_width(row_start)))
+    gathered = np.zeros((chunks, GATHER_FIELDS, scratch_width(row_start)))
     worst_v = np.zeros(chunks)
-    pair_forces(kin, row_start, neighbours, owner, spring_v, flags_v, np.zeros(p_total), bounds, buf, scratch, prm,
-                False, 0.0, dt, periodic, BOX, 0.05, worst_v)
+    pair_forces(kin, row_start, neighbours, owner, spring_v, flags_v, np.zeros(p_total), bounds, buf, scratch,
+                gathered, prm, False, 0.0, dt, periodic, BOX, 0.05, worst_v)
     # the scalar row loop over all rows at once
     spring_s, flags_s = spring.copy(), flags.copy()
     fb = np.zeros((n, 6))
@@ -102,7 +104,8 @@ def test_vectorised_pair_loop_conserves_momentum_pairwise():
     bounds, _ = split_rows(row_start, neighbours, 2)
     buf = np.zeros((2, n, 6))
     pair_forces(kin, row_start, neighbours, owner, np.zeros((3, p_total)), np.zeros(p_total, np.uint8),
-                np.zeros(p_total), bounds, buf, np.zeros((2, SCRATCH_FIELDS, scratch_width(row_start))), prm, False,
+                np.zeros(p_total), bounds, buf, np.zeros((2, SCRATCH_FIELDS, scratch_width(row_start))),
+                np.zeros((2, GATHER_FIELDS, scratch_width(row_start))), prm, False,
                 0.0, 2e-7, np.zeros(3, dtype=np.bool_), BOX, 0.5, np.zeros(2))
     total = buf.sum(axis=0)
     force, torque = total[:, :3], total[:, 3:]
@@ -114,10 +117,10 @@ def test_vectorised_pair_loop_conserves_momentum_pairwise():
 
 
 VECTORISATION_CHECK = """
+import numba
 import numpy as np
-import llvmlite.binding as llvm
 from powderbed import Material
-from powderbed.engine.forces import SCRATCH_FIELDS, pair_forces, scratch_width
+from powderbed.engine.forces import GATHER_FIELDS, SCRATCH_FIELDS, _cohesive_blocks, pair_forces, scratch_width
 from powderbed.engine.laws import law_parameters
 from powderbed.engine.neighbours import split_rows
 
@@ -125,49 +128,46 @@ row_start = np.array([0, 2, 3, 3], dtype=np.int64)
 neighbours = np.array([1, 2, 2], dtype=np.int32)
 owner = np.array([0, 0, 1], dtype=np.int32)
 kin = np.zeros((3, 10))
-kin[:, 0] = [0.0, 29e-6, 58e-6]
-kin[:, 3] = 15e-6
 bounds, _ = split_rows(row_start, neighbours, 1)
-pair_forces(kin, row_start, neighbours, owner, np.zeros((3, 3)), np.zeros(3, np.uint8), np.zeros(3), bounds,
-            np.zeros((1, 3, 6)), np.zeros((1, SCRATCH_FIELDS, scratch_width(row_start))),
-            law_parameters(Material()), False, 0.0, 1e-7, np.zeros(3, dtype=np.bool_), np.ones(3), 0.05, np.zeros(1))
-asm = "".join(lib.library.get_asm_str() for lib in pair_forces.overloads.values())
-print("VECTOR" if "vsqrtpd" in asm and "gather" in asm else "SCALAR")
-from powderbed.engine.forces import _cohesive_blocks
-pair_forces(kin, row_start, neighbours, owner, np.zeros((3, 3)), np.zeros(3, np.uint8), np.zeros(3), bounds,
-            np.zeros((1, 3, 6)), np.zeros((1, SCRATCH_FIELDS, scratch_width(row_start))),
-            law_parameters(Material(surface_energy=5e-4)), True, 1e-8, 1e-7, np.zeros(3, dtype=np.bool_), np.ones(3),
-            0.05, np.zeros(1))
-asm = "".join(lib.library.get_asm_str() for lib in _cohesive_blocks.overloads.values())
-print("COHESIVE", "VECTOR" if "vsqrtpd" in asm and "gather" in asm else "SCALAR")
+args = (kin, row_start, neighbours, owner, np.zeros((3, 3)), np.zeros(3, np.uint8), np.zeros(3), bounds,
+        np.zeros((1, 3, 6)), np.zeros((1, SCRATCH_FIELDS, scratch_width(row_start))),
+        np.zeros((1, GATHER_FIELDS, scratch_width(row_start))), law_parameters(Material(surface_energy=5e-4)),
+        True, 1e-8, 1e-7, np.zeros(3, dtype=np.bool_), np.ones(3), 0.05, np.zeros(1))
+# compiled, not run: the target need not be the host's
+pair_forces.compile(tuple(numba.typeof(a) for a in args))
+packed = {}
+for name, kernel in (("all", pair_forces), ("cohesive", _cohesive_blocks)):
+    asm = "".join(lib.library.get_asm_str() for lib in kernel.overloads.values())
+    packed[name] = min(asm.count("vsqrtpd"), asm.count("vdivpd"))
+# pair_forces' machine code holds the cohesive kernel it calls, linked in, and its own dry loop
+print("DRY", "VECTOR" if packed["all"] > packed["cohesive"] else "SCALAR")
+print("COHESIVE", "VECTOR" if packed["cohesive"] > 0 else "SCALAR")
 """
 
 
 @pytest.mark.slow
-def test_the_pair_loops_are_vectorised(tmp_path):
+@pytest.mark.parametrize("cpu", ["skylake", "znver3"])
+def test_the_pair_loops_are_vectorised(tmp_path, cpu):
     """A change that breaks the conditions in docs/engine.md ("Keeping the pair loop vectorised")
-    leaves the results right but the loop scalar (about 1.2x slower on the Intel host it was
-    measured on): compile uncached and look for packed square roots and gathers in the machine code
-    (x86 with AVX2 only). The compile targets Skylake: on CPUs whose LLVM cost model has no fast
-    gathers (AMD Zen 3, the development machine since 2026-12-20) LLVM keeps the loop scalar
-    whatever the code, so the host's own target could not tell a broken condition from the CPU."""
+    leaves the results right but the loops scalar (1.2-1.6x slower): compile uncached for an x86
+    target and look for packed square roots and divisions in the machine code. Two targets: Intel
+    Skylake, and AMD Zen 3, whose LLVM cost model has no fast gathers, so that any gather left in
+    the law's loop (a gathered particle field, or a law parameter loaded inside a branch) keeps
+    it scalar there. Only compiled, never run, so any x86-64 host can check both."""
     import os
+    import platform
     import subprocess
     import sys
 
-    import llvmlite.binding as llvm
-
-    features = llvm.get_host_cpu_features()
-    if not features.get("avx2", False):
-        pytest.skip("no AVX2 on this CPU")
+    if platform.machine() not in ("x86_64", "AMD64"):
+        pytest.skip("x86-64 machine code")
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path),  # inspection needs an uncached compile
-           "NUMBA_CPU_NAME": "skylake"}
+           "NUMBA_CPU_NAME": cpu, "NUMBA_CPU_FEATURES": ""}  # the target's own features, not the host's
     done = subprocess.run([sys.executable, "-c", VECTORISATION_CHECK], env=env, capture_output=True, text=True,
-                          timeout=600)
+                          timeout=900)
     assert done.returncode == 0, done.stderr[-2000:]
     lines = done.stdout.strip().splitlines()
-    assert lines[-2].endswith("VECTOR"), done.stdout[-2000:]
-    assert lines[-1] == "COHESIVE VECTOR", done.stdout[-2000:]  # the cohesive block loop too
+    assert lines[-2:] == ["DRY VECTOR", "COHESIVE VECTOR"], done.stdout[-2000:]
 
 
 @pytest.mark.parametrize("chunks", [1, 3])
@@ -212,9 +212,10 @@ def test_vectorised_cohesive_loop_matches_the_scalar_loop_to_the_bit(chunks):
     spring_v, flags_v, radius_v = spring.copy(), flags.copy(), radius.copy()
     buf = np.zeros((chunks, n, 6))
     scratch = np.zeros((chunks, SCRATCH_FIELDS, scratch_width(row_start)))
+    gathered = np.zeros((chunks, GATHER_FIELDS, scratch_width(row_start)))
     worst_v = np.zeros(chunks)
-    pair_forces(kin, row_start, neighbours, owner, spring_v, flags_v, radius_v, bounds, buf, scratch, prm, True,
-                reach_extra, dt, periodic, BOX, 0.05, worst_v)
+    pair_forces(kin, row_start, neighbours, owner, spring_v, flags_v, radius_v, bounds, buf, scratch, gathered, prm,
+                True, reach_extra, dt, periodic, BOX, 0.05, worst_v)
     spring_s, flags_s, radius_s = spring.copy(), flags.copy(), radius.copy()
     fb = np.zeros((n, 6))
     worst_s = _pair_rows(0, n, kin, row_start, neighbours, spring_s, flags_s, radius_s, fb, prm, True, reach_extra,

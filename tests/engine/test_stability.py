@@ -15,6 +15,7 @@ import pytest
 from powderbed import Material
 from powderbed.engine import PlaneWall, Simulation, SimulationUnstable
 from powderbed.engine.laws import (
+    N_PARAMETERS,
     NORMAL_DAMPING_RATE_LIMIT,
     TANGENTIAL_MASS_FRACTION,
     adhesive_equilibrium_overlap,
@@ -103,7 +104,7 @@ def test_the_dashpots_are_capped_at_kappa_m_eff_over_dt():
     big_cap = NORMAL_DAMPING_RATE_LIMIT * mat.particle_mass(r) / 2 / dt
     assert 2 * a_n * e_star * math.sqrt(r / 2 * 0.005 * r) < big_cap
     assert TANGENTIAL_MASS_FRACTION == pytest.approx(1 / (1 + 2.5))
-    assert prm.size > 0
+    assert len(prm) == N_PARAMETERS and all(isinstance(v, float) for v in prm)
 
 
 def test_sticking_collision_does_not_trip_the_energy_guard():

@@ -2,8 +2,9 @@
 
 The pair kernel walks the half Verlet list in chunks of rows (one per thread, balanced
 by pair count); each chunk writes only its own force/torque buffer, so there are no
-data races and no atomics. It runs the contact law over blocks of pairs in a loop that LLVM
-vectorises (SIMD over pairs), then adds the results to the rows and their partners; with
+data races and no atomics. It copies a block's pair kinematics into a work array, runs the
+contact law over the block's pairs in a loop that LLVM vectorises (SIMD over pairs), then adds
+the results to the rows and their partners; with
 cohesion the block loop takes two Newton steps for the JKR radius and the pairs these do not
 settle (new necks, the fold) go through the scalar law, to the same bits as the row-by-row
 loop. With rolling or twisting resistance it goes row by row (scalar). ``particle_force`` sums a
@@ -45,6 +46,12 @@ PAIR_BLOCK = 256
 #: (3), n x F_t (3), the lever arms arm_i and arm_j (m), the overlap (m), and (cohesive loop)
 #: 1 where the pair must be evaluated again by the scalar law
 SCRATCH_FIELDS = 10
+#: fields of each pair's geometry and kinematics that the vectorised loops first copy, by index, into
+#: ``gathered`` (``_gather_block``): d = x_i - x_j by minimum image (3), R_i, R_j, v_i - v_j (3),
+#: omega_i (3), omega_j (3). The law's loop then loads with unit stride only, so LLVM vectorises it
+#: on every AVX2 target, also those whose cost model has no fast gathers (AMD Zen 2 and 3), where a
+#: loop that gathers from ``kin`` itself stays scalar (docs/engine.md, "Keeping the pair loop vectorised").
+GATHER_FIELDS = 14
 
 
 def scratch_width(row_start) -> int:
@@ -77,6 +84,31 @@ def _block_end(r, row_hi, row_start):
     while r_end < row_hi and row_start[r_end + 1] - k0 <= PAIR_BLOCK:
         r_end += 1
     return r_end
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def _gather_block(c, k0, count, owner, neighbours, kin, lx, ly, lz, px, py, pz, gathered):
+    """Copy the kinematics of list entries k0 <= k < k0 + count into gathered[c] (GATHER_FIELDS rows;
+    the same arithmetic as the scalar law's, so the results keep their bits): the scalar first
+    half of the vectorised pair loops."""
+    for q in range(count):
+        k = k0 + q
+        i = owner[k]
+        j = neighbours[k]
+        gathered[c, 0, q] = minimum_image(kin[i, 0] - kin[j, 0], lx, px)
+        gathered[c, 1, q] = minimum_image(kin[i, 1] - kin[j, 1], ly, py)
+        gathered[c, 2, q] = minimum_image(kin[i, 2] - kin[j, 2], lz, pz)
+        gathered[c, 3, q] = kin[i, 3]
+        gathered[c, 4, q] = kin[j, 3]
+        gathered[c, 5, q] = kin[i, 4] - kin[j, 4]
+        gathered[c, 6, q] = kin[i, 5] - kin[j, 5]
+        gathered[c, 7, q] = kin[i, 6] - kin[j, 6]
+        gathered[c, 8, q] = kin[i, 7]
+        gathered[c, 9, q] = kin[i, 8]
+        gathered[c, 10, q] = kin[i, 9]
+        gathered[c, 11, q] = kin[j, 7]
+        gathered[c, 12, q] = kin[j, 8]
+        gathered[c, 13, q] = kin[j, 9]
 
 
 @njit(cache=True, fastmath=FAST, inline="always")
@@ -191,8 +223,8 @@ def _cohesive_pair(k, i, j, kin, spring, flags, radius_jkr, prm, reach_extra, dt
 
 
 @njit(cache=True, parallel=True, fastmath=FAST, error_model="numpy")
-def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, prm, cohesive,
-                reach_extra, dt, periodic, box_len, overlap_limit, worst_overlap):
+def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, gathered, prm,
+                cohesive, reach_extra, dt, periodic, box_len, overlap_limit, worst_overlap):
     """Pair contact forces added to per-chunk buffers ``buf`` (chunks, N, 6): force (N), torque (N m).
 
     ``buf`` must be zero on entry within each chunk's spans (``particle_force`` clears the
@@ -201,7 +233,8 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
     ``kin``: (N, KIN_COLUMNS) kinematics (see ``state.ParticleArrays.kinematics``): one
     cache line or two per neighbour instead of one per array. ``owner[p]``: the row
     (particle i) of list entry p. ``spring``: (3, P) tangential springs (m).
-    ``scratch``: (chunks, SCRATCH_FIELDS, >= scratch_width) work space.
+    ``scratch``: (chunks, SCRATCH_FIELDS, >= scratch_width) and ``gathered``: (chunks, GATHER_FIELDS,
+    >= scratch_width) work space.
 
     ``reach_extra``: interaction range beyond contact (m): max(D_max, the JKR pull-off distance
     xi_t of the largest pair) when cohesive, else 0.
@@ -224,8 +257,8 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
                                               radius_jkr, buf[c], prm, True, reach_extra, dt, px, py, pz, lx, ly,
                                               lz, overlap_limit, True)
         else:
-            _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, prm,
-                             reach_extra, dt, px, py, pz, lx, ly, lz, overlap_limit, worst_overlap)
+            _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch,
+                             gathered, prm, reach_extra, dt, px, py, pz, lx, ly, lz, overlap_limit, worst_overlap)
         return
     if prm[P_MU_ROLL] > 0.0 or prm[P_TWIST] > 0.0:
         for c in prange(bounds.shape[0] - 1):
@@ -233,13 +266,13 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
                                           radius_jkr, buf[c], prm, False, reach_extra, dt, px, py, pz, lx, ly,
                                           lz, overlap_limit, True)
         return
-    # Non-cohesive: blocks of whole rows (about PAIR_BLOCK pairs); the contact law runs over
-    # a block's pairs in one branch-free loop that LLVM vectorises (SIMD gathers of the
-    # particles' kinematics), leaving the results in scratch[c]; a scalar loop then adds
-    # them to the rows' and partners' buffer entries. LLVM vectorises the first loop only
+    # Non-cohesive: blocks of whole rows (about PAIR_BLOCK pairs); a scalar loop copies the
+    # pairs' kinematics into gathered[c], the contact law runs over the block's pairs in one
+    # branch-free loop that LLVM vectorises (unit-stride loads only), leaving the results in
+    # scratch[c]; a scalar loop then adds them to the rows' and partners' buffer entries. LLVM vectorises the first loop only
     # while the parfor gets ``noalias`` arrays, i.e. while this prange body makes no array,
     # bool or tuple variable that the parfor alias analysis counts as an alias: no array
-    # views or slices (index buf / scratch in full), no bool variables, no numba-inlined
+    # views or slices (index buf / scratch / gathered in full), no bool variables, no numba-inlined
     # function returning a tuple (hence ``dry_contact_force``), unsigned per-pair indices
     # (no negative-index wrap-around, so the history is read and written with unit stride).
     for c in prange(bounds.shape[0] - 1):
@@ -251,16 +284,16 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
             r_end = _block_end(r, row_hi, row_start)
             base = np.uint64(k0)
             deep = 0
-            for q in range(row_start[r_end] - k0):
+            count = row_start[r_end] - k0
+            _gather_block(c, k0, count, owner, neighbours, kin, lx, ly, lz, px, py, pz, gathered)
+            for q in range(count):
                 k = base + np.uint64(q)
                 qu = np.uint64(q)
-                i = owner[k]
-                j = neighbours[k]
-                dx = minimum_image(kin[i, 0] - kin[j, 0], lx, px)
-                dy = minimum_image(kin[i, 1] - kin[j, 1], ly, py)
-                dz = minimum_image(kin[i, 2] - kin[j, 2], lz, pz)
-                ri = kin[i, 3]
-                rj = kin[j, 3]
+                dx = gathered[c, 0, qu]
+                dy = gathered[c, 1, qu]
+                dz = gathered[c, 2, qu]
+                ri = gathered[c, 3, qu]
+                rj = gathered[c, 4, qu]
                 r_sum = ri + rj
                 dist = math.sqrt(dx * dx + dy * dy + dz * dz)
                 # one division for 1 / |d| and R* = R_i R_j / (R_i + R_j)
@@ -273,12 +306,12 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
                 arm_i = ri - 0.5 * overlap
                 arm_j = rj - 0.5 * overlap
                 # relative velocity at the contact point: v_i - v_j - (arm_i w_i + arm_j w_j) x n
-                wx = arm_i * kin[i, 7] + arm_j * kin[j, 7]
-                wy = arm_i * kin[i, 8] + arm_j * kin[j, 8]
-                wz = arm_i * kin[i, 9] + arm_j * kin[j, 9]
-                vx = kin[i, 4] - kin[j, 4] - (wy * nz - wz * ny)
-                vy = kin[i, 5] - kin[j, 5] - (wz * nx - wx * nz)
-                vz = kin[i, 6] - kin[j, 6] - (wx * ny - wy * nx)
+                wx = arm_i * gathered[c, 8, qu] + arm_j * gathered[c, 11, qu]
+                wy = arm_i * gathered[c, 9, qu] + arm_j * gathered[c, 12, qu]
+                wz = arm_i * gathered[c, 10, qu] + arm_j * gathered[c, 13, qu]
+                vx = gathered[c, 5, qu] - (wy * nz - wz * ny)
+                vy = gathered[c, 6, qu] - (wz * nx - wx * nz)
+                vz = gathered[c, 7, qu] - (wx * ny - wy * nx)
                 (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl) = dry_contact_force(
                     nx, ny, nz, overlap, vx, vy, vz, ri * rj * dist * w, prm, dt,
                     spring[0, k], spring[1, k], spring[2, k], flags[k], damping_cap(prm, ri * ri * ri, rj * rj * rj))
@@ -308,8 +341,8 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
 
 
 @njit(cache=True, parallel=True, fastmath=FAST, error_model="numpy")
-def _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, prm,
-                     reach_extra, dt, px, py, pz, lx, ly, lz, overlap_limit, worst_overlap):
+def _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bounds, buf, scratch, gathered,
+                     prm, reach_extra, dt, px, py, pz, lx, ly, lz, overlap_limit, worst_overlap):
     """The cohesive pair forces (no rolling resistance) over blocks of whole rows, as the
     non-cohesive loop of ``pair_forces``: the law runs over a block's pairs in a loop that LLVM
     vectorises, with the JKR radius by two Newton steps (``laws._jkr_radius_two_steps``); the pairs
@@ -328,16 +361,16 @@ def _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jk
             base = np.uint64(k0)
             deep = 0
             again = 0
-            for q in range(row_start[r_end] - k0):
+            count = row_start[r_end] - k0
+            _gather_block(c, k0, count, owner, neighbours, kin, lx, ly, lz, px, py, pz, gathered)
+            for q in range(count):
                 k = base + np.uint64(q)
                 qu = np.uint64(q)
-                i = owner[k]
-                j = neighbours[k]
-                ri = kin[i, 3]
-                dx = minimum_image(kin[i, 0] - kin[j, 0], lx, px)
-                dy = minimum_image(kin[i, 1] - kin[j, 1], ly, py)
-                dz = minimum_image(kin[i, 2] - kin[j, 2], lz, pz)
-                rj = kin[j, 3]
+                ri = gathered[c, 3, qu]
+                dx = gathered[c, 0, qu]
+                dy = gathered[c, 1, qu]
+                dz = gathered[c, 2, qu]
+                rj = gathered[c, 4, qu]
                 r_sum = ri + rj
                 dist = math.sqrt(dx * dx + dy * dy + dz * dz)
                 inv = 1.0 / dist
@@ -347,12 +380,12 @@ def _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jk
                 overlap = r_sum - dist
                 arm_i = ri - 0.5 * overlap
                 arm_j = rj - 0.5 * overlap
-                wx = arm_i * kin[i, 7] + arm_j * kin[j, 7]
-                wy = arm_i * kin[i, 8] + arm_j * kin[j, 8]
-                wz = arm_i * kin[i, 9] + arm_j * kin[j, 9]
-                vx = kin[i, 4] - kin[j, 4] - (wy * nz - wz * ny)
-                vy = kin[i, 5] - kin[j, 5] - (wz * nx - wx * nz)
-                vz = kin[i, 6] - kin[j, 6] - (wx * ny - wy * nx)
+                wx = arm_i * gathered[c, 8, qu] + arm_j * gathered[c, 11, qu]
+                wy = arm_i * gathered[c, 9, qu] + arm_j * gathered[c, 12, qu]
+                wz = arm_i * gathered[c, 10, qu] + arm_j * gathered[c, 13, qu]
+                vx = gathered[c, 5, qu] - (wy * nz - wz * ny)
+                vy = gathered[c, 6, qu] - (wz * nx - wx * nz)
+                vz = gathered[c, 7, qu] - (wx * ny - wy * nx)
                 s0 = spring[0, k]
                 s1 = spring[1, k]
                 s2 = spring[2, k]

@@ -245,7 +245,7 @@ def compute_forces(bodies: Bodies, radii, pairs: PairList, walls: WallSet, domai
     unused = np.zeros(n_chunks, dtype=np.int64)
     _fill_kinematics(b.positions, radii, b.velocities, b.omegas, b.kinematics)
     pair_forces(b.kinematics, q.row_start, q.neighbours, q.owner, q.spring, q.flags, q.radius_jkr, q.bounds, q.buf,
-                q.scratch, prm, cohesive, q.reach, 0.0, g.periodic, g.lengths, overlap_limit, worst_pair)
+                q.scratch, q.gathered, prm, cohesive, q.reach, 0.0, g.periodic, g.lengths, overlap_limit, worst_pair)
     # no kick (kick_dt = 0) and no drift: the removal bounds and skin are not consulted
     finish_step(b.velocities, b.omegas, b.kinematics, b.masses, b.inertia, b.inv_mass, b.inv_inertia, b.force,
                 b.torque, q.buf, q.spans, g.gravity, w.kind, w.geometry, w.velocity, w.cohesive, b.wall_spring,
@@ -277,7 +277,7 @@ def _advance_steps(n_steps, step_offset, resume_after_drift, b, q, w, g, prm, co
             return STATUS_REBUILD, 0, 0.0
     for step in range(n_steps):
         pair_forces(kin, q.row_start, q.neighbours, q.owner, q.spring, q.flags, q.radius_jkr, q.bounds, q.buf,
-                    q.scratch, prm, cohesive, q.reach, dt, g.periodic, g.lengths, c.overlap_limit, worst_pair)
+                    q.scratch, q.gathered, prm, cohesive, q.reach, dt, g.periodic, g.lengths, c.overlap_limit, worst_pair)
         start_next = step < n_steps - 1
         check_energy = (step_offset + step + 1) % ENERGY_CHECK_EVERY == 0
         finish_step(b.velocities, b.omegas, kin, b.masses, b.inertia, b.inv_mass, b.inv_inertia, b.force, b.torque,

@@ -74,11 +74,17 @@ ADHESIVE_EQUILIBRIUM_RADIUS = 1.6270439011852555
 ADHESIVE_EQUILIBRIUM_OVERLAP = 1.7969009827360534
 
 
-def law_parameters(material: Material, dt: float | None = None, overlap_limit: float = math.inf) -> np.ndarray:
-    """Flat parameter vector of the contact laws for ``material`` (indices ``P_*``).
+def law_parameters(material: Material, dt: float | None = None, overlap_limit: float = math.inf) -> tuple:
+    """The contact laws' parameters for ``material``: a tuple of N_PARAMETERS floats (indices ``P_*``).
 
     ``dt`` (s) sets the dashpot cap (``P_DAMPING_CAP``); None leaves the dashpots uncapped.
     ``overlap_limit``: the overlap guard's fraction of the smaller radius.
+
+    A tuple, not an array: numba passes it by value, so the kernels hold the parameters in
+    registers and never load them from memory. Loads from an array inside the laws' branches
+    became masked gathers in the vectorised pair loops, and on CPUs whose LLVM cost model has no
+    fast gathers (AMD Zen 2 and 3) that left those loops scalar (docs/engine.md, "Keeping the pair
+    loop vectorised").
     """
     p = np.zeros(N_PARAMETERS)
     p[P_E_STAR] = material.effective_modulus
@@ -101,7 +107,7 @@ def law_parameters(material: Material, dt: float | None = None, overlap_limit: f
     p[P_OVERLAP_LIMIT] = overlap_limit
     p[P_MU_ROLL] = material.rolling_friction
     p[P_TWIST] = 1.0 if material.twisting_resistance else 0.0
-    return p
+    return tuple(float(v) for v in p)
 
 
 def spring_rows(material: Material) -> int:

@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from powderbed.engine import history, neighbours
-from powderbed.engine.forces import SCRATCH_FIELDS, scratch_width
+from powderbed.engine.forces import GATHER_FIELDS, SCRATCH_FIELDS, scratch_width
 from powderbed.engine.integrator import (
     STATUS_DONE,
     STATUS_ENERGY,
@@ -483,7 +483,7 @@ class Simulation:
         owner = np.repeat(np.arange(len(self._p), dtype=nbr.dtype), np.diff(row_start))
         self._list = PairList(row_start=row_start, neighbours=nbr, owner=owner, spring=arrays["spring"],
                               flags=arrays["flags"], radius_jkr=arrays["radius_jkr"], bounds=None, spans=None,
-                              buf=None, scratch=None, part_bounds=None, reach=float(reach))
+                              buf=None, scratch=None, gathered=None, part_bounds=None, reach=float(reach))
         self._split_work()
 
     def _split_work(self) -> None:
@@ -495,7 +495,8 @@ class Simulation:
         self._list = lst._replace(
             bounds=bounds, spans=spans, part_bounds=np.linspace(0, n, chunks + 1).astype(np.int64),
             buf=np.zeros((chunks, n, 6)),
-            scratch=np.zeros((chunks, SCRATCH_FIELDS, scratch_width(lst.row_start))))
+            scratch=np.zeros((chunks, SCRATCH_FIELDS, scratch_width(lst.row_start))),
+            gathered=np.zeros((chunks, GATHER_FIELDS, scratch_width(lst.row_start))))
 
     # ---------------------------------------------------------------- stepping
     def _wall_cohesive(self) -> np.ndarray:

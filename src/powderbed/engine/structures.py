@@ -47,7 +47,8 @@ class PairList(NamedTuple):
     bounds: np.ndarray  #: (threads + 1,) pair-index bounds of each thread's share
     spans: np.ndarray  #: (threads, 2) particle range each thread's forces touch
     buf: np.ndarray  #: (threads, N, 6) per-thread force and torque accumulators
-    scratch: np.ndarray  #: (threads, fields, width) the vectorised pair loop's blocks
+    scratch: np.ndarray  #: (threads, fields, width) the vectorised pair loop's blocks: per-pair results
+    gathered: np.ndarray  #: (threads, fields, width) the vectorised pair loop's blocks: per-pair kinematics
     part_bounds: np.ndarray  #: (threads + 1,) particle-index bounds of each thread's share
     reach: float  #: m, interaction range beyond contact (van der Waals, JKR pull-off)
 
