@@ -229,8 +229,8 @@ class Simulation:
         self._step_origin = self.step_count
 
     @property
-    def _prm(self) -> np.ndarray:
-        """Contact-law parameter vector for the material and the time step (dashpot cap)."""
+    def _prm(self) -> tuple:
+        """Contact-law parameters (a tuple) for the material and the time step (dashpot cap)."""
         return law_parameters(self._material, self._dt, self.max_overlap_fraction)
 
     @property
