@@ -70,8 +70,8 @@ def measure(sim, threads: int, rounds: int) -> dict:
     lst, p, dt = sim._list, sim._p, sim.dt
     n_chunks = lst.part_bounds.shape[0] - 1
     pair_args = (p.kinematics, lst.row_start, lst.neighbours, lst.owner, lst.spring, lst.flags, lst.radius_jkr,
-                 lst.bounds, lst.buf, lst.scratch, lst.gathered, sim._prm, sim._cohesive, lst.reach, dt, sim._box.periodic,
-                 sim._box.lengths, sim.max_overlap_fraction, np.zeros(lst.bounds.size - 1))
+                 lst.bounds, lst.buf, lst.scratch, lst.gathered, sim._prm, sim._cohesive, lst.reach, dt,
+                 sim._box.periodic, sim._box.lengths, sim.max_overlap_fraction, np.zeros(lst.bounds.size - 1))
     finish_args = (p.velocities, p.omegas, p.kinematics, p.masses, p.inertia, p.inv_mass, p.inv_inertia, p.force,
                    p.torque, lst.buf, lst.spans, sim._gravity, sim._wall_kind, sim._wall_geometry,
                    sim._wall_velocity, sim._wall_cohesive(), p.wall_spring, p.wall_flags, p.wall_radius_jkr,

@@ -46,8 +46,8 @@ def time_chunks(sim, rounds: int, repeats: int) -> dict:
 
     def args(bounds, worst):
         return (p.kinematics, lst.row_start, lst.neighbours, lst.owner, lst.spring, lst.flags, lst.radius_jkr,
-                bounds, lst.buf, lst.scratch, lst.gathered, sim._prm, sim._cohesive, lst.reach, sim.dt, sim._box.periodic,
-                sim._box.lengths, sim.max_overlap_fraction, worst)
+                bounds, lst.buf, lst.scratch, lst.gathered, sim._prm, sim._cohesive, lst.reach, sim.dt,
+                sim._box.periodic, sim._box.lengths, sim.max_overlap_fraction, worst)
 
     both = args(b, np.zeros(2))
     # a chunk alone: the other chunk given no rows, so each keeps its own buffer and scratch

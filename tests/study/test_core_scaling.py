@@ -39,8 +39,8 @@ def test_pair_chunks_splits_the_list_in_two_and_two_threads_give_the_serial_forc
     assert all(len(v) == 1 and v[0] > 0 for v in result["ms"].values())
     # the chunks are fixed by the list, not by the threads: the same forces to the bit on 1 and 2 threads
     args = (p.kinematics, lst.row_start, lst.neighbours, lst.owner, lst.spring, lst.flags, lst.radius_jkr,
-            lst.bounds, lst.buf, lst.scratch, sim._prm, sim._cohesive, lst.reach, sim.dt, sim._box.periodic,
-            sim._box.lengths, sim.max_overlap_fraction, np.zeros(2))
+            lst.bounds, lst.buf, lst.scratch, lst.gathered, sim._prm, sim._cohesive, lst.reach, sim.dt,
+            sim._box.periodic, sim._box.lengths, sim.max_overlap_fraction, np.zeros(2))
     saved = [a.copy() for a in (lst.spring, lst.flags, lst.radius_jkr, lst.buf)]
     results = []
     for threads in (2, 1):
