@@ -269,7 +269,8 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
     # Non-cohesive: blocks of whole rows (about PAIR_BLOCK pairs); a scalar loop copies the
     # pairs' kinematics into gathered[c], the contact law runs over the block's pairs in one
     # branch-free loop that LLVM vectorises (unit-stride loads only), leaving the results in
-    # scratch[c]; a scalar loop then adds them to the rows' and partners' buffer entries. LLVM vectorises the first loop only
+    # scratch[c]; a scalar loop then adds them to the rows' and partners' buffer entries.
+    # LLVM vectorises the law's loop only
     # while the parfor gets ``noalias`` arrays, i.e. while this prange body makes no array,
     # bool or tuple variable that the parfor alias analysis counts as an alias: no array
     # views or slices (index buf / scratch / gathered in full), no bool variables, no numba-inlined
