@@ -67,7 +67,7 @@ def check_machine(cfg: ScenarioConfig, engine: str = "native", stored_in: Path |
                  f"{threads} threads are available, or start it afresh with --force --set numerics.threads={limit}"
                  if stored_in is not None else
                  f"lower it (e.g. --set numerics.threads={limit}) or leave it unset to use one thread per "
-                 "2000 particles up to that limit")
+                 "500 particles up to that limit")
         raise ConfigError(f"numerics.threads = {threads} is more than the {limit} thread(s) numba may use on "
                           f"this machine (its cores, or NUMBA_NUM_THREADS): {where}")
 

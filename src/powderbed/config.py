@@ -255,7 +255,7 @@ class NumericsConfig(_Section):
         None, gt=0, le=100, description="Verlet-list skin (um); unset: 0.06 x the mean particle diameter")
     threads: int | None = Field(
         None, ge=1, le=1024,
-        description="numba threads; unset: one per 2000 particles, at most the cores (NUMBA_NUM_THREADS)")
+        description="numba threads; unset: one per 500 particles, at most the cores (NUMBA_NUM_THREADS)")
     max_overlap_fraction: float = Field(
         0.25, gt=0, lt=1.0,  # = engine.simulation.DEFAULT_MAX_OVERLAP_FRACTION (kept equal by a test)
         description="stop as unstable when an overlap exceeds this fraction of the smaller radius, beyond the "

@@ -54,8 +54,11 @@ BONDS_PER_PARTICLE = 7
 #: arrays of the Verlet list held in a state (the rest is derived from them)
 LIST_STATE_KEYS = PAIR_LIST_STATE_FIELDS
 
-#: with threads=None, one thread per this many particles (at most all numba threads)
-PARTICLES_PER_THREAD = 2000
+#: with threads=None, one thread per this many particles (at most all numba threads). Measured on 2
+#: vCPUs (AMD Zen 3, TBB; bench/results/thread_rule/): a second thread pays from about 700 particles
+#: dry (1.2-1.6x) and from 300 cohesive (1.2-1.35x), 1.5-2x at 1500; 500 keeps `quick` (932 particles,
+#: run several layers at a time by a study) on one thread
+PARTICLES_PER_THREAD = 500
 #: default Verlet skin in mean diameters (2.3 um for the default PSD): a thinner skin means
 #: fewer listed pairs (8 % faster on a settled bed than 0.1) but more frequent rebuilds
 DEFAULT_SKIN_PER_DIAMETER = 0.06
