@@ -56,7 +56,7 @@ LIST_STATE_KEYS = PAIR_LIST_STATE_FIELDS
 
 #: with threads=None, one thread per this many particles (at most all numba threads). Measured on 2
 #: vCPUs (AMD Zen 3, TBB; bench/results/thread_rule/): a second thread pays from about 700 particles
-#: dry (1.2-1.6x) and from 300 cohesive (1.2-1.35x), 1.5-2x at 1500; 500 keeps `quick` (932 particles,
+#: dry (1.4-1.55x; 1.76x at 1500) and from 300 cohesive (1.2-1.35x; 1.5-2x at 1500); 500 keeps `quick` (932 particles,
 #: run several layers at a time by a study) on one thread
 PARTICLES_PER_THREAD = 500
 #: default Verlet skin in mean diameters (2.3 um for the default PSD): a thinner skin means
