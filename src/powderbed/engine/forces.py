@@ -188,7 +188,9 @@ def _cohesive_pair(k, i, j, kin, spring, flags, radius_jkr, prm, reach_extra, dt
         scratch[c, 8, q] = r_sum - math.sqrt(d2)
         return
     dist = math.sqrt(d2)
-    inv = 1.0 / dist
+    # one division for 1 / |d| and R* = R_i R_j / (R_i + R_j), as the vectorised loops
+    w = 1.0 / (dist * r_sum)
+    inv = r_sum * w
     nx = dx * inv
     ny = dy * inv
     nz = dz * inv
@@ -201,7 +203,7 @@ def _cohesive_pair(k, i, j, kin, spring, flags, radius_jkr, prm, reach_extra, dt
     vx = kin[i, 4] - kin[j, 4] - (wy * nz - wz * ny)
     vy = kin[i, 5] - kin[j, 5] - (wz * nx - wx * nz)
     vz = kin[i, 6] - kin[j, 6] - (wx * ny - wy * nx)
-    r_eff = ri * rj / r_sum
+    r_eff = ri * rj * dist * w
     cap = damping_cap(prm, ri * ri * ri, rj * rj * rj)
     (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl, a) = contact_force(
         nx, ny, nz, overlap, vx, vy, vz, r_eff, True, prm, dt, spring[0, k], spring[1, k], spring[2, k], flags[k],
@@ -374,7 +376,8 @@ def _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jk
                 rj = gathered[c, 4, qu]
                 r_sum = ri + rj
                 dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-                inv = 1.0 / dist
+                w = 1.0 / (dist * r_sum)
+                inv = r_sum * w
                 nx = dx * inv
                 ny = dy * inv
                 nz = dz * inv
@@ -393,7 +396,7 @@ def _cohesive_blocks(kin, row_start, neighbours, owner, spring, flags, radius_jk
                 f0 = flags[k]
                 a0 = radius_jkr[k]
                 (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl, a) = cohesive_contact_force(
-                    nx, ny, nz, overlap, vx, vy, vz, ri * rj / r_sum, prm, dt, s0, s1, s2, f0, a0,
+                    nx, ny, nz, overlap, vx, vy, vz, ri * rj * dist * w, prm, dt, s0, s1, s2, f0, a0,
                     damping_cap(prm, ri * ri * ri, rj * rj * rj))
                 # a pair evaluated again below keeps its history for that
                 spring[0, k] = sx if a >= 0.0 else s0
@@ -480,7 +483,8 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
                     radius_jkr[p] = 0.0
                 continue
             dist = math.sqrt(d2)
-            inv = 1.0 / dist
+            w = 1.0 / (dist * r_sum)  # 1 / |d| and R* with one division, as the vectorised loops
+            inv = r_sum * w
             nx = dx * inv
             ny = dy * inv
             nz = dz * inv
@@ -494,7 +498,7 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
             vx = vix - kin[j, 4] - (wy * nz - wz * ny)
             vy = viy - kin[j, 5] - (wz * nx - wx * nz)
             vz = viz - kin[j, 6] - (wx * ny - wy * nx)
-            r_eff = ri * rj / r_sum
+            r_eff = ri * rj * dist * w
             cap = damping_cap(prm, ri3, rj * rj * rj)
             (fx, fy, fz, tx, ty, tz, sx, sy, sz, fl, a) = contact_force(
                 nx, ny, nz, overlap, vx, vy, vz, r_eff, cohesive, prm, dt,
@@ -540,7 +544,8 @@ def _pair_rows(row_lo, row_hi, kin, row_start, neighbours, spring, flags, radius
             if overlap > overlap_limit * r_min:
                 # a cohesive contact rests at its adhesive equilibrium overlap (2-2.6 % of the
                 # radius for the smallest particles): the guard measures what lies beyond it
-                excess = overlap_beyond_equilibrium(overlap, r_eff, prm) if cohesive else overlap
+                # (R* by its own division, as the vectorised cohesive loop's guard)
+                excess = overlap_beyond_equilibrium(overlap, ri * rj / r_sum, prm) if cohesive else overlap
                 if excess / r_min > worst:
                     worst = excess / r_min
         fb[i, 0] += fix

@@ -66,6 +66,8 @@ JKR_MAX_ITERATIONS = 80
 #: Newton stops when a step is below this fraction of a; convergence is quadratic, so the
 #: remaining error is far smaller (and at most this size at the pull-off fold, where it is linear)
 JKR_RELATIVE_TOLERANCE = 1e-7
+#: the same in s = sqrt(a), the variable Newton's method iterates (a relative change of s is half that of a)
+JKR_S_TOLERANCE = 0.5 * JKR_RELATIVE_TOLERANCE
 SIX_POW_MINUS_THIRD = 6.0 ** (-1.0 / 3.0)
 #: Zero-load equilibrium of SPEC 2.1 + 2.3 + 2.4 (Hertz against JKR plus the in-contact van der
 #: Waals force 4 pi gamma R*) in the units a_0 (contact radius) and a_0^2 / R* (overlap), where
@@ -234,59 +236,65 @@ def jkr_neck_breaks(xi, r_eff, gamma, e_star):
 
 
 @njit(cache=True, inline="always")
+def _jkr_newton_step(s, cr, xr):
+    """One Newton step for s = sqrt(a) on the JKR relation multiplied through by R*:
+    g(s) = s^4 - c R* s - xi R* = 0 (``cr`` = c R*, ``xr`` = xi R*). Returns (s^3, step): no square
+    root and one division, where a Newton step in a needs two of each. g is convex for s > 0 and
+    increasing above the fold (s^3 > c R*/4), so from above the root the iterates fall monotonically."""
+    s3 = s * s * s
+    return s3, (s3 * s - (cr * s + xr)) / (4.0 * s3 - cr)
+
+
+@njit(cache=True, inline="always")
 def _jkr_radius(xi, r_eff, c, a_guess):
-    """(a, sqrt(a)) of the stable JKR branch; see ``jkr_contact_radius``."""
-    fold = 0.25 * c * r_eff  # a_c^1.5, where the slope of the relation vanishes
+    """(a, sqrt(a)) of the stable JKR branch; see ``jkr_contact_radius``. Newton's method in
+    s = sqrt(a) (``_jkr_newton_step``), stopped when a step is below half of JKR_RELATIVE_TOLERANCE
+    of s (the tolerance in a)."""
+    fold = 0.25 * c * r_eff  # a_c^1.5 = s_c^3, where the slope of the relation vanishes
     if a_guess > 0.0:
-        a = a_guess
+        s = math.sqrt(a_guess)
     else:
         a0 = np.cbrt(2.25 * c * c * r_eff * r_eff)  # a_0^3 = 9 pi gamma R*^2 / E* = 9/4 c^2 R*^2
-        a = a0 + math.sqrt(r_eff * max(xi, 0.0))
-    inv_r = 1.0 / r_eff
+        s = math.sqrt(a0 + math.sqrt(r_eff * max(xi, 0.0)))
+    cr = c * r_eff
+    xr = xi * r_eff
     for _ in range(JKR_MAX_ITERATIONS):
-        sqrt_a = math.sqrt(a)
-        if a * sqrt_a <= fold:  # at/below the fold: the pull-off point itself
+        s3, step = _jkr_newton_step(s, cr, xr)
+        if s3 <= fold:  # at/below the fold: the pull-off point itself
             a_c = np.cbrt(fold * fold)
             return a_c, math.sqrt(a_c)
-        inv_sqrt_a = 1.0 / sqrt_a
-        residual = a * a * inv_r - c * sqrt_a - xi
-        slope = 2.0 * a * inv_r - 0.5 * c * inv_sqrt_a
-        step = residual / slope
-        if abs(step) <= JKR_RELATIVE_TOLERANCE * a:
-            # converged; sqrt(a - step) to first order (the error is (step/a)^2)
-            return a - step, sqrt_a - 0.5 * step * inv_sqrt_a
-        a -= step
-    return a, math.sqrt(a)
+        s_next = s - step
+        if math.fabs(step) <= JKR_S_TOLERANCE * s:
+            return s_next * s_next, s_next
+        s = s_next
+    return s * s, s
 
 
 @njit(cache=True, inline="always")
 def _jkr_radius_two_steps(xi, r_eff, c, a_guess):
     """``_jkr_radius`` as two Newton steps from ``a_guess`` without a loop or an early return, for
     the vectorised cohesive pair loop: (a, sqrt(a), ok). Where ``_jkr_radius`` converges within these
-    two steps (the usual case from the previous step's radius: one step and its check) the result
-    is its result to the last bit (the same arithmetic, chosen arithmetically); ok is 0 elsewhere (a new
-    neck, the fold, a slower convergence), and the pair is then evaluated by ``_jkr_radius`` itself."""
+    two steps (the usual case from the previous step's radius) the result is its result to the last
+    bit (the same arithmetic, chosen arithmetically); ok is 0 elsewhere (a new neck, the fold, a
+    slower convergence), and the pair is then evaluated by ``_jkr_radius`` itself."""
     fold = 0.25 * c * r_eff
-    inv_r = 1.0 / r_eff
-    a0 = a_guess
-    sqrt_a0 = math.sqrt(a0)
-    inv_sqrt_a0 = 1.0 / sqrt_a0
-    step1 = (a0 * a0 * inv_r - c * sqrt_a0 - xi) / (2.0 * a0 * inv_r - 0.5 * c * inv_sqrt_a0)
-    done1 = math.fabs(step1) <= JKR_RELATIVE_TOLERANCE * a0
-    a1 = a0 - step1
-    sqrt_a1 = math.sqrt(a1)
-    inv_sqrt_a1 = 1.0 / sqrt_a1
-    step2 = (a1 * a1 * inv_r - c * sqrt_a1 - xi) / (2.0 * a1 * inv_r - 0.5 * c * inv_sqrt_a1)
-    done2 = math.fabs(step2) <= JKR_RELATIVE_TOLERANCE * a1
+    cr = c * r_eff
+    xr = xi * r_eff
+    s0 = math.sqrt(a_guess)
+    s0_3, step1 = _jkr_newton_step(s0, cr, xr)
+    s1 = s0 - step1
+    done1 = math.fabs(step1) <= JKR_S_TOLERANCE * s0
+    s1_3, step2 = _jkr_newton_step(s1, cr, xr)
+    s2 = s1 - step2
+    done2 = math.fabs(step2) <= JKR_S_TOLERANCE * s1
     # bitwise, not short-circuit: no branches, so that the loop calling this vectorises
-    ok = (a0 > 0.0) & (a0 * sqrt_a0 > fold) & (done1 | ((a1 * sqrt_a1 > fold) & done2))
+    ok = (a_guess > 0.0) & (s0_3 > fold) & (done1 | ((s1_3 > fold) & done2))
     # the converged step's result, chosen arithmetically (a conditional expression here keeps the
     # calling loop from vectorising): w x + (1 - w) y is x or y exactly for w = 1 or 0 (y, x finite)
     w = 1.0 * done1
-    a = w * (a0 - step1) + (1.0 - w) * (a1 - step2)
-    sqrt_a = w * (sqrt_a0 - 0.5 * step1 * inv_sqrt_a0) + (1.0 - w) * (sqrt_a1 - 0.5 * step2 * inv_sqrt_a1)
-    ok = ok & (a - a == 0.0) & (sqrt_a - sqrt_a == 0.0)  # and finite (an unused branch can be inf)
-    return a, sqrt_a, 1.0 * ok
+    s = w * s1 + (1.0 - w) * s2
+    ok = ok & (s - s == 0.0)  # and finite (an unused branch can be inf)
+    return s * s, s, 1.0 * ok
 
 
 @njit(cache=True)
