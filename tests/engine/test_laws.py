@@ -68,6 +68,29 @@ def test_jkr_contact_radius_solves_the_relation_on_the_stable_branch(warm):
         assert a == pytest.approx(exact, rel=tol)
 
 
+def test_jkr_radius_from_the_previous_steps_radius_converges_in_two_newton_steps_to_round_off():
+    """What the vectorised cohesive loop relies on: from a radius off by up to 1e-4 (a contact's change
+    over a step or a few) the two branch-free Newton steps in s = sqrt(a) converge, give the scalar
+    solver's result to the last bit, and that result is the root to round-off (quadratic convergence),
+    not merely to the stopping tolerance; at the fold, or from a new neck, they hand over."""
+    from powderbed.engine.laws import _jkr_radius, _jkr_radius_two_steps
+
+    c = math.sqrt(4 * math.pi * GAMMA / E_STAR)
+    xi_t = jkr_pull_off_overlap(R_EFF, GAMMA, E_STAR)
+    for xi in np.linspace(-0.9 * xi_t, 20 * xi_t, 41):
+        exact = stable_root(xi)
+        for off in (0.0, 1e-9, -1e-6, 1e-4, -1e-4):
+            a, sqrt_a, ok = _jkr_radius_two_steps(xi, R_EFF, c, exact * (1 + off))
+            assert ok == 1.0, (xi / xi_t, off)
+            a_s, sqrt_s = _jkr_radius(xi, R_EFF, c, exact * (1 + off))
+            assert (a, sqrt_a) == (a_s, sqrt_s)
+            assert a == pytest.approx(exact, rel=1e-13)
+            assert sqrt_a * sqrt_a == a
+    assert _jkr_radius_two_steps(xi_t, R_EFF, c, 0.0)[2] == 0.0  # a new neck: the scalar law
+    assert _jkr_radius_two_steps(-xi_t, R_EFF, c, stable_root(-xi_t) * 0.9)[2] == 0.0  # below the fold
+    assert _jkr_radius_two_steps(xi_t, R_EFF, c, stable_root(xi_t) * 1.1)[2] == 0.0  # too far for two steps
+
+
 def test_vdw_force_follows_spec_and_vanishes_beyond_d_max():
     a_h = MAT.hamaker_constant
     d_min, d_max = MAT.vdw_min_distance, MAT.vdw_max_distance
