@@ -51,7 +51,17 @@ def load_study(study_dir: Path) -> tuple[list[dict], list[dict]]:
     other layers are still running); a clear error if it is neither."""
     layers, strips = study_dir / "layers.csv", study_dir / "strips.csv"
     if layers.exists():
-        return _rows(layers), _rows(strips) if strips.exists() else []
+        layer_rows, strip_rows = _rows(layers), _rows(strips) if strips.exists() else []
+        if strip_rows and "gamma_mJ_m2" not in strip_rows[0]:
+            # one layer's strips.csv (analysis/) copied next to a study's layers.csv: it has no
+            # gamma column, which is unambiguous only while the layers are of one gamma
+            gammas = {row.get("gamma_mJ_m2") for row in layer_rows}
+            if len(gammas) != 1 or None in gammas:
+                raise SystemExit(f"{strips} has no gamma_mJ_m2 column and {layers} holds "
+                                 f"{len(gammas)} surface energies: give the study's own strips.csv")
+            gamma = gammas.pop()
+            strip_rows = [{"gamma_mJ_m2": gamma, **row} for row in strip_rows]
+        return layer_rows, strip_rows
     record, metrics = study_dir / "layer.json", study_dir / "analysis" / "metrics.json"
     if record.exists() and metrics.exists():
         gamma = json.loads(record.read_text())["gamma_mJ_m2"]

@@ -45,3 +45,23 @@ def test_fidelity_keeps_only_the_gammas_the_preset_has_layers_at(tmp_path):
     (phi,) = fidelity_records(records, "quick")
     assert phi["gamma_mJ_m2"] == 0.0 and phi["preset"] == pytest.approx(0.40)
     assert phi["z"] == pytest.approx((0.40 - 0.58) / (0.02 / math.sqrt(2)))
+
+
+def _strips_without_gamma(study: Path, values: list[float]) -> Path:
+    """A strips.csv as one layer's analysis writes it (no gamma column) beside the study's layers.csv."""
+    (study / "strips.csv").write_text("strip,phi_mean\n" + "".join(f"{i},{v}\n" for i, v in enumerate(values)))
+    return study
+
+
+def test_a_flat_copy_with_one_layers_strips_takes_the_gamma_of_its_only_layer(tmp_path):
+    """A layer's results copied flat (its strips.csv next to a layers.csv of that one layer) serve as a
+    reference: the strips take the layer's gamma; with layers of several gammas it is a clear error."""
+    ref = _strips_without_gamma(_study(tmp_path / "r", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.07}]), [0.05, 0.09])
+    cand = _study(tmp_path / "c", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.08}])
+    (phi,) = compare([ref], {"c": [cand]})
+    assert phi["scatter_kind"] == "strips" and phi["scatter"] == pytest.approx(0.04 / math.sqrt(2))
+    assert phi["c_z"] == pytest.approx(0.01 / (0.04 / math.sqrt(2)))
+    two = _strips_without_gamma(_study(tmp_path / "t", [{"gamma_mJ_m2": 0.0, "phi_mean": 0.5},
+                                                       {"gamma_mJ_m2": 0.5, "phi_mean": 0.07}]), [0.05])
+    with pytest.raises(SystemExit, match="no gamma_mJ_m2 column"):
+        compare([two], {"c": [cand]})
