@@ -5,12 +5,32 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
+from numba import njit, prange
 
 from powderbed.engine.structures import Bodies
 
 
 #: columns of ParticleArrays.kinematics: x, y, z, R, v_x, v_y, v_z, w_x, w_y, w_z
 KIN_COLUMNS = 10
+
+
+@njit(cache=True, parallel=True)
+def _take_rows(source, index):
+    """source[index] for a C-contiguous (N, K) array and an int64 index: a parallel row copy (numpy's fancy
+    indexing copies element by element on one core, 3 ms of a 10 ms list rebuild for 19 000 particles)."""
+    out = np.empty((index.shape[0], source.shape[1]), dtype=source.dtype)
+    for r in prange(index.shape[0]):
+        k = index[r]
+        for d in range(source.shape[1]):
+            out[r, d] = source[k, d]
+    return out
+
+
+def take_rows(array: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``array[index]`` (any shape, indexed along the first axis; ``index`` int or bool), as a new C-contiguous array."""
+    index = np.flatnonzero(index) if index.dtype == np.bool_ else index.astype(np.int64, copy=False)
+    flat = np.ascontiguousarray(array).reshape(array.shape[0], -1)
+    return _take_rows(flat, index).reshape((index.shape[0],) + array.shape[1:])
 
 
 def kinematics(positions, radii, velocities, omegas) -> np.ndarray:
@@ -87,8 +107,8 @@ class ParticleArrays:
 
     def take(self, index: np.ndarray) -> "ParticleArrays":
         """New arrays holding the particles ``index`` (reorder and/or subset)."""
-        return ParticleArrays(**{f.name: np.ascontiguousarray(getattr(self, f.name)[index])
-                                 for f in fields(self)})
+        index = np.asarray(index)
+        return ParticleArrays(**{f.name: take_rows(getattr(self, f.name), index) for f in fields(self)})
 
     def concatenate(self, other: "ParticleArrays") -> "ParticleArrays":
         return ParticleArrays(**{f.name: np.concatenate([getattr(self, f.name), getattr(other, f.name)])
