@@ -7,9 +7,9 @@ contact law over the block's pairs in a loop that LLVM vectorises (SIMD over pai
 the results to the rows and their partners; with
 cohesion the block loop takes two Newton steps for the JKR radius and the pairs these do not
 settle (new necks, the fold) go through the scalar law, to the same bits as the row-by-row
-loop. With rolling or twisting resistance it goes row by row (scalar). ``particle_force`` sums a
-particle's buffer entries and adds the wall contacts (called by the integrator's
-per-particle loop, which adds gravity).
+loop. With rolling or twisting resistance it goes row by row (scalar). ``buffered_force`` sums a
+particle's buffer entries and ``wall_forces_on`` gives its wall contacts (both called by the integrator's
+per-particle kernel, which adds gravity; it calls ``wall_forces_on`` only for the particles ``near_a_wall``).
 """
 
 from __future__ import annotations
@@ -229,7 +229,7 @@ def pair_forces(kin, row_start, neighbours, owner, spring, flags, radius_jkr, bo
                 cohesive, reach_extra, dt, periodic, box_len, overlap_limit, worst_overlap):
     """Pair contact forces added to per-chunk buffers ``buf`` (chunks, N, 6): force (N), torque (N m).
 
-    ``buf`` must be zero on entry within each chunk's spans (``particle_force`` clears the
+    ``buf`` must be zero on entry within each chunk's spans (``buffered_force`` clears the
     entries it reads, so no separate pass over the buffers is needed).
 
     ``kin``: (N, KIN_COLUMNS) kinematics (see ``state.ParticleArrays.kinematics``): one
@@ -641,14 +641,9 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
 
 
 @njit(cache=True, inline="always")
-def particle_force(i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags,
-                   wall_radius_jkr, prm, cohesive_material, reach_extra, dt, resist):
-    """Contact force (N) and torque (N m) on particle i: its chunk-buffer entries (cleared
-    for the next ``pair_forces``) + the walls; gravity is not included.
-
-    ``resist``: rolling / twisting resistance at the walls (``wall_forces_on``).
-    Returns (fx, fy, fz, tx, ty, tz, worst) with worst = largest wall overlap / R_i.
-    """
+def buffered_force(i, buf, spans):
+    """Pair contact force (N) and torque (N m) on particle i: the sum of its chunk-buffer entries,
+    which are cleared for the next ``pair_forces``. Returns (fx, fy, fz, tx, ty, tz)."""
     fx = 0.0
     fy = 0.0
     fz = 0.0
@@ -665,15 +660,17 @@ def particle_force(i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, 
             qz += buf[b, i, 5]
             for d in range(6):
                 buf[b, i, d] = 0.0
-    worst = 0.0
-    if wall_kind.shape[0] > 0:
-        gx, gy, gz, tx, ty, tz, worst = wall_forces_on(
-            i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags, wall_radius_jkr, prm,
-            cohesive_material, reach_extra, dt, resist)
-        fx += gx
-        fy += gy
-        fz += gz
-        qx += tx
-        qy += ty
-        qz += tz
-    return fx, fy, fz, qx, qy, qz, worst
+    return fx, fy, fz, qx, qy, qz
+
+
+@njit(cache=True, inline="always")
+def near_a_wall(i, kin, wall_kind, wall_geometry, wall_flags, reach):
+    """True when particle i is within ``reach`` (m; the largest wall interaction range, 0 without
+    cohesion) of some wall or has history there: the particles for which ``wall_forces_on`` does
+    anything. For all others it returns zeros (+0.0) and changes no history, so they can skip it."""
+    for w in range(wall_kind.shape[0]):
+        if wall_flags[i, w] != 0:
+            return True
+        if wall_contact(wall_kind[w], wall_geometry[w], kin[i, 0], kin[i, 1], kin[i, 2], kin[i, 3])[0] > -reach:
+            return True
+    return False

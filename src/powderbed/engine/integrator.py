@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from powderbed.engine.forces import pair_forces, particle_force
+from powderbed.engine.forces import buffered_force, near_a_wall, pair_forces, wall_forces_on
 from powderbed.engine.laws import P_MU_ROLL, P_TWIST
 from powderbed.engine.structures import Bodies, Domain, PairList, WallSet
 from powderbed.engine.walls import KIND_BLADE
@@ -124,32 +124,74 @@ def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia,
     lenx, leny, lenz = box_len[0], box_len[1], box_len[2]
     rlx, rly, rlz = removal_lo[0], removal_lo[1], removal_lo[2]
     rhx, rhy, rhz = removal_hi[0], removal_hi[1], removal_hi[2]
+    has_walls = wall_kind.shape[0] > 0
+    wall_reach = reach_extra if cohesive else 0.0
     for c in prange(part_bounds.shape[0] - 1):
         worst = 0.0
         bad = 0
         flag = 0
         energy = 0.0
-        for i in range(part_bounds[c], part_bounds[c + 1]):
+        lo = part_bounds[c]
+        hi = part_bounds[c + 1]
+        # The walls first, in a pass of their own over the chunk's particles near a wall (about 8 % of a
+        # spreading run's): with the wall code inside the loop below, every particle paid for it
+        # (docs/engine.md, "The walls in a pass of their own"). The others get +0.0 from the walls
+        # there, as ``wall_forces_on`` gives them, so the sums keep their bits.
+        near = np.empty(hi - lo if has_walls else 0, dtype=np.int64)
+        n_near = 0
+        if has_walls:
+            for i in range(lo, hi):
+                if near_a_wall(i, kin, wall_kind, wall_geometry, wall_flags, wall_reach):
+                    near[n_near] = i
+                    n_near += 1
+        wall_sums = np.empty((n_near, 7))
+        for k in range(n_near):
             # the cohesion switch is a compile-time constant of each inlined copy, as in
-            # ``pair_forces``: the non-cohesive copy carries no JKR code (whose cube roots the
-            # compiler would otherwise hoist out of the wall loop and evaluate for every particle)
+            # ``pair_forces``: the non-cohesive copy carries no JKR code
             # (rolling / twisting resistance likewise in the cohesive copies; in the dry one it is
             # read at run time, which leaves its code as it was: measured bit-identical)
+            i = near[k]
             if cohesive:
                 if resist:
-                    fx, fy, fz, qx, qy, qz, w = particle_force(
-                        i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
-                        wall_spring, wall_flags, wall_radius_jkr, prm, True, reach_extra, dt, True)
+                    gx_, gy_, gz_, tx_, ty_, tz_, w_ = wall_forces_on(
+                        i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags,
+                        wall_radius_jkr, prm, True, reach_extra, dt, True)
                 else:
-                    fx, fy, fz, qx, qy, qz, w = particle_force(
-                        i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
-                        wall_spring, wall_flags, wall_radius_jkr, prm, True, reach_extra, dt, False)
+                    gx_, gy_, gz_, tx_, ty_, tz_, w_ = wall_forces_on(
+                        i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags,
+                        wall_radius_jkr, prm, True, reach_extra, dt, False)
             else:
-                fx, fy, fz, qx, qy, qz, w = particle_force(
-                    i, kin, buf, spans, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
-                    wall_spring, wall_flags, wall_radius_jkr, prm, False, 0.0, dt, resist)
-            if w > worst:
-                worst = w
+                gx_, gy_, gz_, tx_, ty_, tz_, w_ = wall_forces_on(
+                    i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesive, wall_spring, wall_flags,
+                    wall_radius_jkr, prm, False, 0.0, dt, resist)
+            wall_sums[k, 0] = gx_
+            wall_sums[k, 1] = gy_
+            wall_sums[k, 2] = gz_
+            wall_sums[k, 3] = tx_
+            wall_sums[k, 4] = ty_
+            wall_sums[k, 5] = tz_
+            wall_sums[k, 6] = w_
+        nxt = 0  # the next of the chunk's particles near a wall
+        for i in range(lo, hi):
+            fx, fy, fz, qx, qy, qz = buffered_force(i, buf, spans)
+            if has_walls:
+                if nxt < n_near and near[nxt] == i:
+                    fx += wall_sums[nxt, 0]
+                    fy += wall_sums[nxt, 1]
+                    fz += wall_sums[nxt, 2]
+                    qx += wall_sums[nxt, 3]
+                    qy += wall_sums[nxt, 4]
+                    qz += wall_sums[nxt, 5]
+                    if wall_sums[nxt, 6] > worst:
+                        worst = wall_sums[nxt, 6]
+                    nxt += 1
+                else:
+                    fx += 0.0
+                    fy += 0.0
+                    fz += 0.0
+                    qx += 0.0
+                    qy += 0.0
+                    qz += 0.0
             # total force with gravity (N), as stored for ``kick_drift`` (the same arithmetic,
             # so that a run continued from a state is bit-identical)
             m = masses[i]
