@@ -575,17 +575,8 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
     qz = 0.0
     worst = 0.0
     r = kin[i, 3]
-    if cohesive_material:
-        # The JKR law's cube roots depend only on R_i here, so the compiler hoists them out
-        # of the wall loop below into every particle's path; entering the loop only for a
-        # particle within reach of a wall (or with wall history) keeps them off the others.
-        near = False
-        for w in range(wall_kind.shape[0]):
-            overlap = wall_contact(wall_kind[w], wall_geometry[w], kin[i, 0], kin[i, 1], kin[i, 2], r)[0]
-            if overlap > -reach_extra or wall_flags[i, w] != 0:
-                near = True
-        if not near:
-            return fx, fy, fz, qx, qy, qz, worst
+    # Called only for the particles ``near_a_wall`` (``integrator.finish_step``): the JKR law's cube roots,
+    # which the compiler hoists out of the wall loop below, are thus kept off the particles far from walls.
     for w in range(wall_kind.shape[0]):
         overlap, nx, ny, nz = wall_contact(wall_kind[w], wall_geometry[w], kin[i, 0], kin[i, 1], kin[i, 2], r)
         cohesive = cohesive_material and wall_cohesive[w]
