@@ -7,7 +7,7 @@ import pytest
 
 from powderbed import Material
 from powderbed.engine import BladeWall, PlaneWall, Simulation
-from powderbed.engine.walls import KIND_BLADE, wall_contact
+from powderbed.engine.walls import KIND_BLADE, KIND_PLANE, may_touch, wall_contact
 
 RADIUS = 20e-6
 
@@ -28,6 +28,35 @@ def test_blade_contact_is_through_the_closest_point_of_its_cross_section():
     # behind the back face
     xi, nx, ny, nz = wall_contact(KIND_BLADE, geometry, 0.5e-3 - 19.5e-6, 0.0, 300e-6, r)
     assert (xi, nx, ny, nz) == pytest.approx((0.5e-6, -1.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("kind", [KIND_PLANE, KIND_BLADE])
+def test_the_cheap_near_test_misses_no_sphere_within_reach(kind):
+    """``may_touch`` (the wall pass's pre-test, without a square root) says True wherever
+    ``wall_contact`` puts the sphere within reach, and False well beyond it, including spheres
+    placed a rounding error from the edge of reach."""
+    geometry = np.array([0.0, 100e-6, 0.5e-3]) if kind == KIND_BLADE else np.array([0.0, 0.0, 0.0])
+    rng = np.random.default_rng(7)
+    reach = 1.3e-6
+    angles = rng.uniform(-math.pi, 0.5 * math.pi, 4000)
+    radii = rng.uniform(5e-6, 30e-6, 4000)
+    # distances from the front-bottom edge (blade) or heights (plane) straddling radius + reach
+    gaps = (radii + reach) * (1.0 + rng.choice([-1e-15, 0.0, 1e-15, 1e-3, -1e-3, 0.5], 4000))
+    within = far = 0
+    for a, r, g in zip(angles, radii, gaps):
+        if kind == KIND_BLADE:
+            x, z = g * math.cos(a), 100e-6 + g * math.sin(a)
+        else:
+            x, z = 0.0, g
+        xi = wall_contact(kind, geometry, x, 0.0, z, r)[0]
+        near = may_touch(kind, geometry, x, z, r, reach)
+        if xi > -reach:
+            within += 1
+            assert near, (x, z, r, xi)
+        elif xi < -reach - 1e-9:
+            far += 1
+            assert not near, (x, z, r, xi)
+    assert within > 1000 and far > 500
 
 
 def resting_sphere(material, radius, x, blade=None):

@@ -30,7 +30,7 @@ from powderbed.engine.laws import (
     wall_damping_cap,
 )
 from powderbed.engine.neighbours import minimum_image
-from powderbed.engine.walls import KIND_BLADE, wall_contact
+from powderbed.engine.walls import KIND_BLADE, may_touch, wall_contact
 
 # No fast-math: with it (nsz, arcp, contract, afn, reassoc) a kernel compiled in the running
 # process and the same kernel loaded from numba's on-disk cache computed different last bits
@@ -575,8 +575,7 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
     qz = 0.0
     worst = 0.0
     r = kin[i, 3]
-    # Called only for the particles ``near_a_wall`` (``integrator.finish_step``): the JKR law's cube roots,
-    # which the compiler hoists out of the wall loop below, are thus kept off the particles far from walls.
+    # Called only for the particles ``near_a_wall`` (``integrator.finish_step``).
     for w in range(wall_kind.shape[0]):
         overlap, nx, ny, nz = wall_contact(wall_kind[w], wall_geometry[w], kin[i, 0], kin[i, 1], kin[i, 2], r)
         cohesive = cohesive_material and wall_cohesive[w]
@@ -596,8 +595,14 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
         vx = kin[i, 4] - vwall - (wy * nz - wz * ny)
         vy = kin[i, 5] - (wz * nx - wx * nz)
         vz = kin[i, 6] - (wx * ny - wy * nx)
+        # R* of the wall contact is R_i; r_w is R_i to the bit (overlap is finite) but varies with
+        # the wall, so LLVM cannot hoist the JKR law's cube roots (a new neck's start, the fold,
+        # the guard's equilibrium), all functions of R_i alone, out of this loop, where they ran
+        # for every particle near a wall: the cohesive wall pass took 1.8x as long
+        # (docs/engine.md, "The wall pass without hoisted cube roots")
+        r_w = r + 0.0 * overlap
         (gx, gy, gz, tx, ty, tz, sx, sy, sz, fl, a) = contact_force(
-            nx, ny, nz, overlap, vx, vy, vz, r, cohesive, prm, dt,
+            nx, ny, nz, overlap, vx, vy, vz, r_w, cohesive, prm, dt,
             wall_spring[i, w, 0], wall_spring[i, w, 1], wall_spring[i, w, 2], wall_flags[i, w],
             wall_radius_jkr[i, w], wall_damping_cap(prm, r * r * r))
         wall_spring[i, w, 0] = sx
@@ -625,7 +630,7 @@ def wall_forces_on(i, kin, wall_kind, wall_geometry, wall_velocity, wall_cohesiv
             qy += my
             qz += mz
         if overlap > prm[P_OVERLAP_LIMIT] * r:  # rare: the cube root of the equilibrium only then
-            excess = overlap_beyond_equilibrium(overlap, r, prm) if cohesive else overlap
+            excess = overlap_beyond_equilibrium(overlap, r_w, prm) if cohesive else overlap
             if excess / r > worst:
                 worst = excess / r
     return fx, fy, fz, qx, qy, qz, worst
@@ -662,6 +667,6 @@ def near_a_wall(i, kin, wall_kind, wall_geometry, wall_flags, reach):
     for w in range(wall_kind.shape[0]):
         if wall_flags[i, w] != 0:
             return True
-        if wall_contact(wall_kind[w], wall_geometry[w], kin[i, 0], kin[i, 1], kin[i, 2], kin[i, 3])[0] > -reach:
+        if may_touch(wall_kind[w], wall_geometry[w], kin[i, 0], kin[i, 2], kin[i, 3], reach):
             return True
     return False

@@ -116,3 +116,24 @@ def wall_contact(kind, geometry, x, y, z, radius):
     if to_back <= to_bottom:
         return radius + to_back, -1.0, 0.0, 0.0
     return radius + to_bottom, 0.0, 0.0, -1.0
+
+
+#: relative margin of ``may_touch``'s squared-distance test over ``wall_contact``'s rounded one
+NEAR_MARGIN = 1e-9
+
+
+@njit(cache=True, inline="always")
+def may_touch(kind, geometry, x, z, radius, reach):
+    """False only where ``wall_contact(...)[0] <= -reach`` for sure: a sphere of ``radius`` at
+    (x, z) is farther than ``reach`` (m) from the wall. Without the square root of
+    ``wall_contact`` (the blade's distance is compared squared, with a margin of NEAR_MARGIN for
+    the rounding of both forms), so it may say True for a sphere a rounding error beyond reach;
+    the caller then evaluates ``wall_contact`` itself."""
+    if kind == KIND_PLANE:
+        return radius - (z - geometry[0]) > -reach
+    x_front = geometry[0]
+    x_back = x_front - geometry[2]
+    dx = x - min(max(x, x_back), x_front)
+    dz = z - max(z, geometry[1])
+    limit = radius + reach
+    return dx * dx + dz * dz < limit * limit * (1.0 + NEAR_MARGIN)
