@@ -80,12 +80,15 @@ def time_kernels(sim: Simulation, threads: int, repeats: int, rounds: int, walls
                  lst.radius_jkr, lst.bounds, lst.buf, lst.scratch, lst.gathered, sim._prm, sim._cohesive, lst.reach,
                  dt, sim._box.periodic, sim._box.lengths, sim.max_overlap_fraction, np.zeros(lst.bounds.size - 1))
 
+    # the particles that may be near a wall, as the engine lists them (for every wall; a superset for one)
+    candidates = sim._wall_candidates()
+
     def finish_args(wall_kind, wall_geometry, wall_velocity, wall_cohesive):
         return (p.velocities, p.omegas, p.kinematics, p.masses, p.inertia, p.inv_mass, p.inv_inertia, p.force,
                 p.torque, lst.buf, lst.spans, sim._gravity, wall_kind, wall_geometry, wall_velocity,
                 wall_cohesive, p.wall_spring, p.wall_flags, p.wall_radius_jkr, sim._prm, sim._cohesive, lst.reach,
                 dt, dt, True, False, sim._box.periodic, sim._box.lo, sim._box.lengths, p.reference,
-                0.5 * sim._skin, sim._removal_lo, sim._removal_hi, lst.part_bounds, np.zeros(n_chunks),
+                0.5 * sim._skin, sim._removal_lo, sim._removal_hi, lst.part_bounds, *candidates, np.zeros(n_chunks),
                 np.zeros(n_chunks, np.int64), np.zeros(n_chunks, np.int64), np.zeros(n_chunks))
 
     with_walls = finish_args(sim._wall_kind, sim._wall_geometry, sim._wall_velocity, sim._wall_cohesive())

@@ -77,7 +77,8 @@ def measure(sim, threads: int, rounds: int) -> dict:
                    sim._wall_velocity, sim._wall_cohesive(), p.wall_spring, p.wall_flags, p.wall_radius_jkr,
                    sim._prm, sim._cohesive, lst.reach, dt, dt, True, False, sim._box.periodic, sim._box.lo,
                    sim._box.lengths, p.reference, 0.5 * sim._skin, sim._removal_lo, sim._removal_hi,
-                   lst.part_bounds, np.zeros(n_chunks), np.zeros(n_chunks, np.int64), np.zeros(n_chunks, np.int64),
+                   lst.part_bounds, *sim._wall_candidates(), np.zeros(n_chunks), np.zeros(n_chunks, np.int64),
+                   np.zeros(n_chunks, np.int64),
                    np.zeros(n_chunks))
     state = [p.kinematics, p.velocities, p.omegas, lst.spring, lst.flags, lst.radius_jkr, lst.buf, p.wall_spring,
              p.wall_flags, p.wall_radius_jkr, p.force, p.torque]

@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from jsonl import emit  # noqa: E402
 from engine_kernels import _run_state, time_kernels  # noqa: E402
 
-from powderbed.engine.forces import pair_forces  # noqa: E402
+from powderbed.engine.forces import blade_step, list_wall_candidates, pair_forces  # noqa: E402
 from powderbed.engine.integrator import (  # noqa: E402
     ENERGY_CHECK_EVERY,
     STATUS_DONE,
@@ -72,6 +72,10 @@ def _timed_steps(n_steps, resume_after_drift, b, q, w, g, prm, cohesive, c, time
     energy_out = np.zeros(n_chunks)
     worst_pair = np.zeros(q.bounds.shape[0] - 1)
     worst_wall = np.zeros(n_chunks)
+    candidates = np.empty(kin.shape[0], dtype=np.int64)
+    counts = np.zeros(n_chunks, dtype=np.int64)
+    listed = False
+    travel = 0.0
     if not resume_after_drift:
         kick_drift(b.velocities, b.omegas, b.force, b.torque, b.inv_mass, b.inv_inertia, dt, g.periodic, g.lo,
                    g.lengths, b.reference, c.half_skin, g.removal_lo, g.removal_hi, q.part_bounds, flags_out, kin)
@@ -80,6 +84,12 @@ def _timed_steps(n_steps, resume_after_drift, b, q, w, g, prm, cohesive, c, time
             return STATUS_REBUILD, 0
     for step in range(n_steps):
         t0 = _now(ts)
+        if not listed or travel > c.blade_travel:
+            list_wall_candidates(kin, b.reference, q.part_bounds, w.kind, w.geometry, b.wall_flags,
+                                 q.reach if cohesive else 0.0, c.half_skin, c.blade_travel, g.periodic, candidates,
+                                 counts)
+            listed = True
+            travel = 0.0
         pair_forces(kin, q.row_start, q.neighbours, q.owner, q.spring, q.flags, q.radius_jkr, q.bounds, q.buf,
                     q.scratch, q.gathered, prm, cohesive, q.reach, dt, g.periodic, g.lengths, c.overlap_limit, worst_pair)
         t1 = _now(ts)
@@ -89,7 +99,7 @@ def _timed_steps(n_steps, resume_after_drift, b, q, w, g, prm, cohesive, c, time
                     q.buf, q.spans, g.gravity, w.kind, w.geometry, w.velocity, w.cohesive, b.wall_spring,
                     b.wall_flags, b.wall_radius_jkr, prm, cohesive, q.reach, dt, dt, start_next, check_energy,
                     g.periodic, g.lo, g.lengths, b.reference, c.half_skin, g.removal_lo, g.removal_hi,
-                    q.part_bounds, worst_wall, bad_out, flags_out, energy_out)
+                    q.part_bounds, candidates, counts, worst_wall, bad_out, flags_out, energy_out)
         t2 = _now(ts)
         if bad_out.max() > 0:
             return 2, step + 1
@@ -98,6 +108,7 @@ def _timed_steps(n_steps, resume_after_drift, b, q, w, g, prm, cohesive, c, time
         rebuild = False
         if start_next:
             _move_blades(w.kind, w.geometry, w.velocity, dt)
+            travel += blade_step(w.kind, w.velocity, dt)
             rebuild = flags_out.max() > 0
         t3 = _now(ts)
         times[row0 + step, 0] = t1 - t0
@@ -120,7 +131,8 @@ def profile_in_loop(sim, n_steps: int) -> dict:
     resume = False
     start = time.perf_counter()
     while done < n_steps:
-        controls = StepControls(float(sim._dt), float(sim.max_overlap_fraction), 0.5 * sim._skin, np.inf)
+        controls = StepControls(float(sim._dt), float(sim.max_overlap_fraction), 0.5 * sim._skin, np.inf,
+                                sim._blade_travel())
         status, completed = _timed_steps(n_steps - done, resume, sim._p.bodies(), sim._list, sim._wall_set(),
                                          sim._domain(), sim._prm, sim._cohesive, controls, times, done)
         done += completed

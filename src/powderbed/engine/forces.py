@@ -670,3 +670,60 @@ def near_a_wall(i, kin, wall_kind, wall_geometry, wall_flags, reach):
         if may_touch(wall_kind[w], wall_geometry[w], kin[i, 0], kin[i, 2], kin[i, 3], reach):
             return True
     return False
+
+
+#: relative margin of ``list_wall_candidates``'s widened reach, for the rounding of the bound below
+CANDIDATE_MARGIN = 1e-6
+
+
+@njit(cache=True, parallel=True)
+def list_wall_candidates(kin, reference, part_bounds, wall_kind, wall_geometry, wall_flags, reach, half_skin,
+                         blade_travel, periodic, candidates, counts):
+    """The particles that can come ``near_a_wall`` before a blade moves by more than ``blade_travel`` (m).
+
+    Writes chunk c's candidates, in increasing order, to ``candidates[part_bounds[c]:]`` and their number to
+    ``counts[c]``. A candidate has history at a wall now, or its reference position (the list build's, within
+    ``half_skin`` of every position the steps until the next rebuild evaluate) lies within ``reach`` (m; 0
+    without cohesion) + ``half_skin`` (+ ``blade_travel`` for a blade) of a wall as it stands now. Walls are
+    convex and distance is 1-Lipschitz, so every particle ``near_a_wall`` at those steps is a candidate, and
+    only the candidates need the test; a particle's history at a wall starts only where it is near, so the
+    others keep none. Every particle is a candidate with an infinite ``blade_travel`` or a box periodic in x
+    or z (where the reference may be a box length from the position).
+    """
+    n_chunks = part_bounds.shape[0] - 1
+    every = not math.isfinite(blade_travel) or periodic[0] or periodic[2]
+    plane_reach = (reach + half_skin) * (1.0 + CANDIDATE_MARGIN)
+    blade_reach = (reach + half_skin + blade_travel) * (1.0 + CANDIDATE_MARGIN)
+    for c in prange(n_chunks):
+        lo = part_bounds[c]
+        hi = part_bounds[c + 1]
+        k = lo
+        for i in range(lo, hi):
+            take = every
+            if not take:
+                for w in range(wall_kind.shape[0]):
+                    widened = blade_reach if wall_kind[w] == KIND_BLADE else plane_reach
+                    if wall_flags[i, w] != 0 or may_touch(wall_kind[w], wall_geometry[w], reference[i, 0],
+                                                          reference[i, 2], kin[i, 3], widened):
+                        take = True
+                        break
+            if take:
+                candidates[k] = i
+                k += 1
+        counts[c] = k - lo
+
+
+@njit(cache=True)
+def blade_step(wall_kind, wall_velocity, dt):
+    """The largest distance (m) a blade moves in one step of ``dt`` (s); 0 without a blade."""
+    largest = 0.0
+    for w in range(wall_kind.shape[0]):
+        if wall_kind[w] == KIND_BLADE:
+            largest = max(largest, abs(wall_velocity[w] * dt))
+    return largest
+
+
+def every_particle_a_candidate(part_bounds):
+    """``(candidates, counts)`` for ``finish_step`` naming every particle (each chunk its own range)."""
+    bounds = np.asarray(part_bounds, dtype=np.int64)
+    return np.arange(bounds[-1], dtype=np.int64), np.diff(bounds)

@@ -15,7 +15,15 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from powderbed.engine.forces import buffered_force, near_a_wall, pair_forces, wall_forces_on
+from powderbed.engine.forces import (
+    blade_step,
+    buffered_force,
+    every_particle_a_candidate,
+    list_wall_candidates,
+    near_a_wall,
+    pair_forces,
+    wall_forces_on,
+)
 from powderbed.engine.laws import P_MU_ROLL, P_TWIST
 from powderbed.engine.structures import Bodies, Domain, PairList, WallSet
 from powderbed.engine.walls import KIND_BLADE
@@ -101,7 +109,7 @@ def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia,
                 spans, gravity, wall_kind, wall_geometry, wall_velocity, wall_cohesive,
                 wall_spring, wall_flags, wall_radius_jkr, prm, cohesive, reach_extra, dt, kick_dt, start_next,
                 with_energy, periodic, box_lo, box_len, reference, half_skin, removal_lo, removal_hi, part_bounds,
-                worst_wall, bad_out, flags_out, energy_out):
+                wall_candidates, candidate_counts, worst_wall, bad_out, flags_out, energy_out):
     """Per particle: total force and torque, v += kick_dt/2 F/m (the step's second half kick)
     and, with ``start_next``, the next step's first half kick and drift. ``force`` and
     ``torque`` are stored only at the end of a step without ``start_next`` (they are needed
@@ -109,6 +117,9 @@ def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia,
 
     ``cohesive``: the material is cohesive (else no wall applies JKR / van der Waals,
     whatever ``wall_cohesive`` says).
+
+    ``wall_candidates[part_bounds[c]:][:candidate_counts[c]]``: chunk c's particles that may be
+    ``near_a_wall`` (``forces.list_wall_candidates``; ``every_particle_a_candidate`` for all).
 
     Per chunk c: ``worst_wall[c]`` largest wall overlap / R, ``bad_out[c]`` 1 on a
     non-finite velocity, ``flags_out[c]`` 1 if a rebuild is needed, ``energy_out[c]`` (with
@@ -137,10 +148,14 @@ def finish_step(velocities, omegas, kin, masses, inertia, inv_mass, inv_inertia,
         # spreading run's): with the wall code inside the loop below, every particle paid for it
         # (docs/engine.md, "The walls in a pass of their own"). The others get +0.0 from the walls
         # there, as ``wall_forces_on`` gives them, so the sums keep their bits.
+        # Only the chunk's candidates are tested (listed once per list build, or when a blade has moved
+        # farther than the margin they were listed with; docs/engine.md, "The particles near a wall listed
+        # at the list build"): the same list, in the same order, as a test of every particle.
         near = np.empty(hi - lo if has_walls else 0, dtype=np.int64)
         n_near = 0
         if has_walls:
-            for i in range(lo, hi):
+            for k in range(lo, lo + candidate_counts[c]):
+                i = wall_candidates[k]
                 if near_a_wall(i, kin, wall_kind, wall_geometry, wall_flags, wall_reach):
                     near[n_near] = i
                     n_near += 1
@@ -292,7 +307,8 @@ def compute_forces(bodies: Bodies, radii, pairs: PairList, walls: WallSet, domai
     finish_step(b.velocities, b.omegas, b.kinematics, b.masses, b.inertia, b.inv_mass, b.inv_inertia, b.force,
                 b.torque, q.buf, q.spans, g.gravity, w.kind, w.geometry, w.velocity, w.cohesive, b.wall_spring,
                 b.wall_flags, b.wall_radius_jkr, prm, cohesive, q.reach, 0.0, 0.0, False, False, g.periodic, g.lo,
-                g.lengths, b.reference, np.inf, g.lo, g.lo, q.part_bounds, worst_wall, unused, unused,
+                g.lengths, b.reference, np.inf, g.lo, g.lo, q.part_bounds, *every_particle_a_candidate(q.part_bounds),
+                worst_wall, unused, unused,
                 np.zeros(n_chunks))
     return max(worst_pair.max(), worst_wall.max())
 
@@ -309,6 +325,10 @@ def _advance_steps(n_steps, step_offset, resume_after_drift, b, q, w, g, prm, co
     energy_out = np.zeros(n_chunks)
     worst_pair = np.zeros(q.bounds.shape[0] - 1)
     worst_wall = np.zeros(n_chunks)
+    candidates = np.empty(kin.shape[0], dtype=np.int64)
+    counts = np.zeros(n_chunks, dtype=np.int64)
+    listed = False  # the particles that may be near a wall (``list_wall_candidates``)
+    travel = 0.0  # of the blades since they were listed (m)
     if n_steps == 0:
         return STATUS_DONE, 0, 0.0
     if not resume_after_drift:
@@ -318,6 +338,12 @@ def _advance_steps(n_steps, step_offset, resume_after_drift, b, q, w, g, prm, co
         if flags_out.max() > 0:
             return STATUS_REBUILD, 0, 0.0
     for step in range(n_steps):
+        if not listed or travel > c.blade_travel:
+            list_wall_candidates(kin, b.reference, q.part_bounds, w.kind, w.geometry, b.wall_flags,
+                                 q.reach if cohesive else 0.0, c.half_skin, c.blade_travel, g.periodic, candidates,
+                                 counts)
+            listed = True
+            travel = 0.0
         pair_forces(kin, q.row_start, q.neighbours, q.owner, q.spring, q.flags, q.radius_jkr, q.bounds, q.buf,
                     q.scratch, q.gathered, prm, cohesive, q.reach, dt, g.periodic, g.lengths, c.overlap_limit, worst_pair)
         start_next = step < n_steps - 1
@@ -326,7 +352,7 @@ def _advance_steps(n_steps, step_offset, resume_after_drift, b, q, w, g, prm, co
                     q.buf, q.spans, g.gravity, w.kind, w.geometry, w.velocity, w.cohesive, b.wall_spring,
                     b.wall_flags, b.wall_radius_jkr, prm, cohesive, q.reach, dt, dt, start_next, check_energy,
                     g.periodic, g.lo, g.lengths, b.reference, c.half_skin, g.removal_lo, g.removal_hi,
-                    q.part_bounds, worst_wall, bad_out, flags_out, energy_out)
+                    q.part_bounds, candidates, counts, worst_wall, bad_out, flags_out, energy_out)
         if bad_out.max() > 0:
             return STATUS_NOT_FINITE, step + 1, 0.0
         worst = max(worst_pair.max(), worst_wall.max())
@@ -338,6 +364,7 @@ def _advance_steps(n_steps, step_offset, resume_after_drift, b, q, w, g, prm, co
                 return STATUS_ENERGY, step + 1, e
         if start_next:
             _move_blades(w.kind, w.geometry, w.velocity, dt)
+            travel += blade_step(w.kind, w.velocity, dt)
             if flags_out.max() > 0:
                 return STATUS_REBUILD, step + 1, 0.0
     return STATUS_DONE, n_steps, 0.0

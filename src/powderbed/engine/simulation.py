@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from powderbed.engine import history, neighbours
-from powderbed.engine.forces import GATHER_FIELDS, SCRATCH_FIELDS, scratch_width
+from powderbed.engine.forces import GATHER_FIELDS, SCRATCH_FIELDS, list_wall_candidates, scratch_width
 from powderbed.engine.integrator import (
     STATUS_DONE,
     STATUS_ENERGY,
@@ -62,6 +62,10 @@ PARTICLES_PER_THREAD = 500
 #: default Verlet skin in mean diameters (2.3 um for the default PSD): a thinner skin means
 #: fewer listed pairs (8 % faster on a settled bed than 0.1) but more frequent rebuilds
 DEFAULT_SKIN_PER_DIAMETER = 0.06
+#: the blades may move this many half skins before the particles that may be near a wall are listed
+#: again (``forces.list_wall_candidates``; they are listed at every ``advance`` call, after each list
+#: build, too); math.inf tests every particle at every step (the same results, bit for bit)
+BLADE_TRAVEL_PER_HALF_SKIN = 1.0
 #: cell length of the neighbour search as a fraction of the largest pair's reach (2 R_max +
 #: interaction range + skin); each particle scans the cells within its own reach. Smaller cells
 #: scan fewer candidates but cost more per cell: on the 4739-particle reference slice the build
@@ -149,6 +153,7 @@ class Simulation:
         #: particles removed through each bound: {"x_min", "x_max", ..., "z_max"} -> [count, solid volume (m^3)]
         self.removed_by_bound = {f"{a}_{side}": [0, 0.0] for a in "xyz" for side in ("min", "max")}
         self.rebuild_count = 0  # neighbour-list builds so far (diagnostic)
+        self._blade_travel_per_half_skin = BLADE_TRAVEL_PER_HALF_SKIN
         self._pending_history = None
         self._forces_valid = False
         self._reported_dt = False
@@ -512,6 +517,20 @@ class Simulation:
         return Domain(self._box.periodic, self._box.lo, self._box.lengths, self._gravity, self._removal_lo,
                       self._removal_hi)
 
+    def _blade_travel(self) -> float:
+        """How far the blades may move (m) before the particles that may be near a wall are listed again."""
+        return float(self._blade_travel_per_half_skin * 0.5 * self._skin)
+
+    def _wall_candidates(self) -> tuple[np.ndarray, np.ndarray]:
+        """The particles that may be near a wall, per chunk, as ``advance`` lists them now (for the benches)."""
+        lst, p = self._list, self._p
+        candidates = np.empty(len(p), dtype=np.int64)
+        counts = np.zeros(lst.part_bounds.shape[0] - 1, dtype=np.int64)
+        list_wall_candidates(p.kinematics, p.reference, lst.part_bounds, self._wall_kind, self._wall_geometry,
+                             p.wall_flags, lst.reach if self._cohesive else 0.0, 0.5 * self._skin,
+                             self._blade_travel(), self._box.periodic, candidates, counts)
+        return candidates, counts
+
     def _evaluate_forces(self) -> float:
         """Forces at the current state without advancing the contact history."""
         return compute_forces(self._p.bodies(), self._p.radii, self._list, self._wall_set(), self._domain(),
@@ -607,7 +626,7 @@ class Simulation:
 
     def _advance(self, n_steps: int, resume: bool, energy_limit: float):
         controls = StepControls(float(self._dt), float(self.max_overlap_fraction), 0.5 * self._skin,
-                                float(energy_limit))
+                                float(energy_limit), self._blade_travel())
         # one work chunk per schedule entry: the threading layer hands the chunks out one by one,
         # so that ``tbb`` moves them to whichever thread is free (libgomp's static schedule deals
         # them out in equal runs either way); the results do not depend on it

@@ -11,6 +11,7 @@ Units: SI throughout (m, m/s, rad/s, kg, kg m^2, N, N m, s).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -84,3 +85,6 @@ class StepControls(NamedTuple):
     overlap_limit: float  #: largest overlap / smaller radius before the run stops
     half_skin: float  #: m, a displacement beyond it triggers a list rebuild
     energy_limit: float  #: J, kinetic energy beyond it stops the run
+    #: m, how far the blades may move before the particles that may be near a wall are listed again
+    #: (``forces.list_wall_candidates``; inf: every particle is tested every step)
+    blade_travel: float = math.inf
