@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from jsonl import emit  # noqa: E402
 from engine_kernels import _run_state, time_kernels  # noqa: E402
 
-from powderbed.engine.forces import blade_step, list_wall_candidates, pair_forces  # noqa: E402
+from powderbed.engine.forces import blade_step, pair_forces  # noqa: E402
 from powderbed.engine.integrator import (  # noqa: E402
     ENERGY_CHECK_EVERY,
     STATUS_DONE,
@@ -43,8 +43,8 @@ from powderbed.engine.integrator import (  # noqa: E402
     _move_blades,
     finish_step,
     kick_drift,
+    list_near_wall_candidates,
 )
-from powderbed.engine.structures import StepControls  # noqa: E402
 
 _libc = ctypes.CDLL(None)
 _clock_gettime = _libc.clock_gettime
@@ -85,9 +85,7 @@ def _timed_steps(n_steps, resume_after_drift, b, q, w, g, prm, cohesive, c, time
     for step in range(n_steps):
         t0 = _now(ts)
         if not listed or travel > c.blade_travel:
-            list_wall_candidates(kin, b.reference, q.part_bounds, w.kind, w.geometry, b.wall_flags,
-                                 q.reach if cohesive else 0.0, c.half_skin, c.blade_travel, g.periodic, candidates,
-                                 counts)
+            list_near_wall_candidates(b, q, w, g, cohesive, c, candidates, counts)
             listed = True
             travel = 0.0
         pair_forces(kin, q.row_start, q.neighbours, q.owner, q.spring, q.flags, q.radius_jkr, q.bounds, q.buf,
@@ -131,8 +129,7 @@ def profile_in_loop(sim, n_steps: int) -> dict:
     resume = False
     start = time.perf_counter()
     while done < n_steps:
-        controls = StepControls(float(sim._dt), float(sim.max_overlap_fraction), 0.5 * sim._skin, np.inf,
-                                sim._blade_travel())
+        controls = sim._controls(np.inf)
         status, completed = _timed_steps(n_steps - done, resume, sim._p.bodies(), sim._list, sim._wall_set(),
                                          sim._domain(), sim._prm, sim._cohesive, controls, times, done)
         done += completed

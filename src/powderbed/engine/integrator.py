@@ -314,6 +314,14 @@ def compute_forces(bodies: Bodies, radii, pairs: PairList, walls: WallSet, domai
 
 
 @njit(cache=True)
+def list_near_wall_candidates(b, q, w, g, cohesive, c, candidates, counts):
+    """``forces.list_wall_candidates`` for the named structures (b: Bodies, q: PairList, w: WallSet,
+    g: Domain, c: StepControls) at their current state, into ``candidates`` and ``counts``."""
+    list_wall_candidates(b.kinematics, b.reference, q.part_bounds, w.kind, w.geometry, b.wall_flags,
+                         q.reach if cohesive else 0.0, c.half_skin, c.blade_travel, g.periodic, candidates, counts)
+
+
+@njit(cache=True)
 def _advance_steps(n_steps, step_offset, resume_after_drift, b, q, w, g, prm, cohesive, c):
     """``advance`` without copying the positions out of ``kin``: the named structures
     (b: Bodies, q: PairList, w: WallSet, g: Domain, c: StepControls) unpacked into the kernels."""
@@ -339,9 +347,7 @@ def _advance_steps(n_steps, step_offset, resume_after_drift, b, q, w, g, prm, co
             return STATUS_REBUILD, 0, 0.0
     for step in range(n_steps):
         if not listed or travel > c.blade_travel:
-            list_wall_candidates(kin, b.reference, q.part_bounds, w.kind, w.geometry, b.wall_flags,
-                                 q.reach if cohesive else 0.0, c.half_skin, c.blade_travel, g.periodic, candidates,
-                                 counts)
+            list_near_wall_candidates(b, q, w, g, cohesive, c, candidates, counts)
             listed = True
             travel = 0.0
         pair_forces(kin, q.row_start, q.neighbours, q.owner, q.spring, q.flags, q.radius_jkr, q.bounds, q.buf,

@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from powderbed.engine import history, neighbours
-from powderbed.engine.forces import GATHER_FIELDS, SCRATCH_FIELDS, list_wall_candidates, scratch_width
+from powderbed.engine.forces import GATHER_FIELDS, SCRATCH_FIELDS, scratch_width
 from powderbed.engine.integrator import (
     STATUS_DONE,
     STATUS_ENERGY,
@@ -30,6 +30,7 @@ from powderbed.engine.integrator import (
     advance,
     compute_forces,
     kinetic_energy,
+    list_near_wall_candidates,
 )
 from powderbed.engine.laws import (
     FLAG_NECK,
@@ -517,18 +518,19 @@ class Simulation:
         return Domain(self._box.periodic, self._box.lo, self._box.lengths, self._gravity, self._removal_lo,
                       self._removal_hi)
 
-    def _blade_travel(self) -> float:
-        """How far the blades may move (m) before the particles that may be near a wall are listed again."""
-        return float(self._blade_travel_per_half_skin * 0.5 * self._skin)
+    def _controls(self, energy_limit: float) -> StepControls:
+        """The step size and guards of an ``advance`` call, with ``energy_limit`` (J); the blades may move
+        ``_blade_travel_per_half_skin`` half skins before the particles near a wall are listed again."""
+        half_skin = 0.5 * self._skin
+        return StepControls(float(self._dt), float(self.max_overlap_fraction), half_skin, float(energy_limit),
+                            float(self._blade_travel_per_half_skin * half_skin))
 
     def _wall_candidates(self) -> tuple[np.ndarray, np.ndarray]:
         """The particles that may be near a wall, per chunk, as ``advance`` lists them now (for the benches)."""
-        lst, p = self._list, self._p
-        candidates = np.empty(len(p), dtype=np.int64)
-        counts = np.zeros(lst.part_bounds.shape[0] - 1, dtype=np.int64)
-        list_wall_candidates(p.kinematics, p.reference, lst.part_bounds, self._wall_kind, self._wall_geometry,
-                             p.wall_flags, lst.reach if self._cohesive else 0.0, 0.5 * self._skin,
-                             self._blade_travel(), self._box.periodic, candidates, counts)
+        candidates = np.empty(len(self._p), dtype=np.int64)
+        counts = np.zeros(self._list.part_bounds.shape[0] - 1, dtype=np.int64)
+        list_near_wall_candidates(self._p.bodies(), self._list, self._wall_set(), self._domain(), self._cohesive,
+                                  self._controls(np.inf), candidates, counts)
         return candidates, counts
 
     def _evaluate_forces(self) -> float:
@@ -625,8 +627,7 @@ class Simulation:
         self.step(int(round(duration / self.dt)), callback, callback_every)
 
     def _advance(self, n_steps: int, resume: bool, energy_limit: float):
-        controls = StepControls(float(self._dt), float(self.max_overlap_fraction), 0.5 * self._skin,
-                                float(energy_limit), self._blade_travel())
+        controls = self._controls(energy_limit)
         # one work chunk per schedule entry: the threading layer hands the chunks out one by one,
         # so that ``tbb`` moves them to whichever thread is free (libgomp's static schedule deals
         # them out in equal runs either way); the results do not depend on it
