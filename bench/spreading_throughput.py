@@ -31,7 +31,9 @@ list rebuilds per 1000 steps, and where the time goes:
   the fastest LAMMPS setting, as the settled-bed peer); each with its own timing breakdown (Pair, Neigh, Comm, Modify = walls + integration + gravity,
   Output, Other) and "Neighbor list builds".
 
-A final line gives the ratio native / LAMMPS per window and the extrapolated wall time of a
+A final line gives the ratio native / LAMMPS per window (of the medians over the rounds), the same ratio
+round by round (each round's native turn over the LAMMPS turn that followed it, within the same minute or
+two) with its median, which a drift of the machine's speed over the rounds affects less, and the extrapolated wall time of a
 whole layer of the source run and of a full-width ``reference`` layer (W = 1 mm, the same
 particle-steps per unit width): sum over windows of the particle-steps of the part of the
 source run's log.csv that the window represents, divided by the window's throughput.
@@ -300,7 +302,7 @@ def main(argv=None) -> list[dict]:
               "threads": args.threads, "chunks_per_thread": args.chunks_per_thread,
               "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"), "steps": args.steps,
               "powderbed": powderbed.__version__}
-    rates = {}
+    rates, round_rates = {}, {}
     for t in starts:
         *state, step = window_state(cfg, layer_dir, snapshots, t, dt, args.threads)
         runs = {"native": [], "lammps": [], "lammps_1type": []}
@@ -319,6 +321,7 @@ def main(argv=None) -> list[dict]:
             best["particle_steps_per_s"] = statistics.median(r["particle_steps_per_s"] for r in records)
             best["rounds_particle_steps_per_s"] = [round(r["particle_steps_per_s"]) for r in records]
             rates[(t, engine)] = best["particle_steps_per_s"]
+            round_rates[(t, engine)] = [r["particle_steps_per_s"] for r in records]
             emit({**common, "window_start_s": t, "phase": _phase(cfg, t), **best})
     bounds = [0.0] + [0.5 * (a + b) for a, b in zip(starts[:-1], starts[1:])] + [cfg.phases.end_time_s]
     work = _log_particle_steps(layer_dir, bounds)
@@ -334,8 +337,21 @@ def main(argv=None) -> list[dict]:
     if not args.no_peer:
         for peer in ("lammps", "lammps_1type"):
             summary[f"ratio_native_over_{peer}"] = {f"{t}": rates[(t, "native")] / rates[(t, peer)] for t in starts}
+            paired = {f"{t}": paired_ratios(round_rates[(t, "native")], round_rates[(t, peer)]) for t in starts}
+            summary[f"ratio_native_over_{peer}_by_round"] = {t: [round(x, 3) for x in v[0]] for t, v in paired.items()}
+            summary[f"ratio_native_over_{peer}_paired_median"] = {t: v[1] for t, v in paired.items()}
     emit(summary)
     return lines
+
+
+def paired_ratios(native_rounds: list[float], peer_rounds: list[float]) -> tuple[list[float], float]:
+    """Round by round native / peer throughput (round k's native turn over the peer's turn k, which followed
+    it) and their median."""
+    if len(native_rounds) != len(peer_rounds) or not native_rounds:
+        raise ValueError(f"paired ratios need as many peer rounds as native ones, at least one (got "
+                         f"{len(native_rounds)} and {len(peer_rounds)})")
+    ratios = [a / b for a, b in zip(native_rounds, peer_rounds)]
+    return ratios, statistics.median(ratios)
 
 
 def _log_times(layer_dir: Path) -> list[float]:

@@ -68,3 +68,12 @@ def test_the_frozen_state_probe_times_every_case_from_the_same_state(run_dir, tm
     out = tmp_path / "f.jsonl"
     record = frozen_state.main([str(run_dir), "--at", "0.005", "--rounds", "1", "--gamma-mJ", "0", "-o", str(out)])
     assert record["cohesive"] is False and json.loads(out.read_text()) == record
+
+
+def test_the_throughput_bench_pairs_each_native_round_with_the_peer_round_after_it():
+    import spreading_throughput
+
+    ratios, median = spreading_throughput.paired_ratios([10.0, 12.0, 8.0], [5.0, 4.0, 5.0])
+    assert ratios == [2.0, 3.0, 1.6] and median == 2.0
+    with pytest.raises(ValueError, match="as many peer rounds"):
+        spreading_throughput.paired_ratios([1.0, 2.0], [1.0])
