@@ -34,8 +34,9 @@ def _sorted_system(rng, n, periodic, box, cell):
                                       (False, False, True), (True, True, True)])
 def test_half_list_holds_every_pair_within_reach_once_at_any_cell_size(fraction, periodic):
     """Against all pairs by brute force: polydisperse spheres (12-79 um), dense enough that
-    rows exceed the single scan's capacity, periodic and open axes (a periodic z axis: a column's
-    range of cells wraps), cells of the full reach or smaller."""
+    rows exceed the single scan's capacity, periodic and open axes (z periodic too, where the cells
+    in reach of a particle wrap along the fastest-varying axis of the sort), cells of the full reach
+    or smaller."""
     rng = np.random.default_rng(7)
     periodic = np.array(periodic)
     box = np.array([6e-4, 3.5e-4, 3e-4])
