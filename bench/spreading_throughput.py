@@ -16,7 +16,9 @@ same number of cores (``--threads`` numba threads vs as many MPI ranks). Both st
 tangential contact history (a snapshot holds none), so both do the same work.
 
 Printed per window and engine, as JSON lines: particle-steps/s (median over the rounds),
-list rebuilds per 1000 steps, and where the time goes:
+list rebuilds per 1000 steps, the CPU time spent in the operating system per second of the window (native:
+``system_cpu_s_per_wall_s``, all threads; with TBB mostly the waking of the worker thread for each parallel
+region) and the page faults, and where the time goes:
 
 - native: rebuilds (timed around the engine's list rebuild), the pair kernel and the
   per-particle kernel as timed inside the step loop (the last round runs the window with
@@ -53,6 +55,7 @@ import json
 import math
 import os
 import re
+import resource
 import statistics
 import sys
 import tempfile
@@ -139,6 +142,7 @@ def native_window(cfg, state, dt: float, step: int, steps: int, threads: int, ke
     if kernels:  # compile the timed loop outside the window (it cannot be cached: it calls a C clock)
         spare = build_native(cfg, (positions, radii, velocities, spins), dt, step * dt, threads, chunks_per_thread)
         profile_in_loop(spare, 1)
+    usage0 = resource.getrusage(resource.RUSAGE_SELF)
     start = time.perf_counter()
     if kernels:
         # the same steps (bit-identical, tests/study/test_inloop_profile.py) with a clock around
@@ -147,10 +151,15 @@ def native_window(cfg, state, dt: float, step: int, steps: int, threads: int, ke
     else:
         sim.step(steps)
     wall = time.perf_counter() - start
+    usage1 = resource.getrusage(resource.RUSAGE_SELF)
     n_mean = 0.5 * (n0 + sim.n_particles)
     out = {"engine": "native", "wall_s": wall, "particle_steps_per_s": n_mean * steps / wall,
            "rebuilds_per_1000_steps": 1000.0 * (sim.rebuild_count - rebuilds0) / steps,
-           "n_particles": n_mean, "removed": sim.removed_count, "threading_layer": active_layer()}
+           "n_particles": n_mean, "removed": sim.removed_count, "threading_layer": active_layer(),
+           # CPU time of all the process's threads in the operating system (waking and parking the
+           # worker threads, page faults) per second of the window's wall time, and the page faults
+           "system_cpu_s_per_wall_s": round((usage1.ru_stime - usage0.ru_stime) / wall, 4),
+           "minor_page_faults_per_1000_steps": round(1000.0 * (usage1.ru_minflt - usage0.ru_minflt) / steps, 1)}
     if kernels:
         # The pair and per-particle kernels as timed in the loop. Timed alone on the final state
         # (a frozen state, called again and again), the walls' part of the per-particle kernel is

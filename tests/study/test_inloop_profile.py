@@ -55,6 +55,7 @@ def test_the_throughput_bench_splits_a_window_with_the_in_loop_times(run_dir, tm
     assert min(v for k, v in shares.items() if k != "python_and_other") >= 0
     assert 0.2 < shares["pair_kernel"] + shares["particle_kernel"] + shares["walls"] + shares["rebuild"] <= 1.0
     assert native[0]["pair_kernel_alone_over_in_loop"] > 0
+    assert native[0]["system_cpu_s_per_wall_s"] >= 0 and native[0]["minor_page_faults_per_1000_steps"] >= 0
 
 
 def test_the_frozen_state_probe_times_every_case_from_the_same_state(run_dir, tmp_path):
