@@ -33,6 +33,7 @@ import argparse
 import hashlib
 import importlib.util
 import json
+import os
 import statistics
 import sys
 import time
@@ -45,27 +46,40 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from engine_kernels import _run_state  # noqa: E402
 
+import powderbed.engine as engine_package  # noqa: E402
 from powderbed.engine import forces, neighbours  # noqa: E402
-from powderbed.engine.simulation import CELL_FRACTION  # noqa: E402
 
 #: the engine file each kernel lives in, and its module in this checkout
 KERNEL_FILES = {"pair": ("forces.py", forces), "build": ("neighbours.py", neighbours)}
 
 
 def load_other(checkout: Path, kernel: str):
-    """The other checkout's module of ``kernel``, loaded under a name of its own, the same in every process
-    (registered in ``sys.modules``: numba's cache records the module of each compiled function and imports
-    it again when it loads the function from the cache)."""
+    """The other checkout's module of ``kernel``, loaded under a name of its own.
+
+    Its kernels are cached in a directory of their own, named (as the module) by a digest of the file and
+    of this checkout's engine cache (``powderbed.engine._engine_cache_dir``, a digest of this engine's
+    sources, whose functions the file's kernels inline): numba's cache records the module of each compiled
+    function and imports it again when it loads one, and does not notice a change of an inlined function in
+    another file, so a cache shared with the file loaded under another name, or beside another engine,
+    would fail to load or be stale. The module is registered in ``sys.modules`` for that import.
+    """
     file_name, _ = KERNEL_FILES[kernel]
     path = Path(checkout).resolve() / "src" / "powderbed" / "engine" / file_name
     if not path.is_file():
         raise SystemExit(f"--other {checkout}: no {path.relative_to(Path(checkout).resolve())} there; give a "
                          f"checkout of powderbed (e.g. git worktree add /tmp/base HEAD)")
-    name = f"kernel_ab_other_{kernel}_{hashlib.sha1(str(path).encode()).hexdigest()[:12]}"
+    engine_cache = engine_package._engine_cache_dir()
+    digest = hashlib.sha1(path.read_bytes() + engine_cache.encode()).hexdigest()[:16]
+    name = f"kernel_ab_other_{kernel}_{digest}"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
-    spec.loader.exec_module(module)
+    previous = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = os.path.join(os.path.dirname(engine_cache), f"kernel_ab-{digest}")
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        numba.config.CACHE_DIR = previous
     return module
 
 
@@ -94,9 +108,7 @@ def _build_args(sim):
     """``build_half_list``'s arguments for the list of ``sim``'s current state (its reference positions)."""
     p = sim._p
     reach = sim._reach_extra()
-    cell_min = 2.0 * float(p.radii.max()) + reach + sim._skin
-    origin, length, count = neighbours.cell_grid(p.reference, sim._box.lo, sim._box.hi, sim._box.periodic,
-                                                 CELL_FRACTION * cell_min)
+    origin, length, count = sim._cell_grid(p.reference, sim._cell_min(p.radii, reach))
     keys = neighbours.cell_keys(p.reference, origin, length, count)
     start = neighbours.cell_starts(keys, int(count.prod()))
     return (p.reference, p.radii, start, origin, length, count, sim._box.periodic, sim._box.lengths,
@@ -124,8 +136,7 @@ def compare(sim, other, kernel: str, threads: list[int], rounds: int, calls: int
             results[name] = bits()
         restore()
         same = all(np.array_equal(a, b) for a, b in zip(results["this"], results["other"]))
-        per, unit = lst.neighbours.size, "ns_per_listed_pair"
-        scale = 1e9 / max(per, 1)
+        unit, scale = "ns_per_listed_pair", 1e9 / max(lst.neighbours.size, 1)
     else:
         args = _build_args(sim)
 
@@ -143,7 +154,7 @@ def compare(sim, other, kernel: str, threads: list[int], rounds: int, calls: int
     lines = []
     for t in threads:
         numba.set_num_threads(t)
-        for name, (call, _) in cases.items():  # warm up at this thread count
+        for call, _ in cases.values():  # warm up at this thread count
             restore()
             call()
         times = {"this": [], "other": []}

@@ -452,8 +452,7 @@ class Simulation:
         if self._skin is None:
             self._skin = DEFAULT_SKIN_PER_DIAMETER * float(2.0 * p.radii.mean()) if len(p) else 1e-6
         reach = self._reach_extra()
-        r_max = float(p.radii.max()) if len(p) else 0.0
-        cell_min = 2.0 * r_max + reach + self._skin
+        cell_min = self._cell_min(p.radii, reach)
         box_len = self._box.lengths
         for d in range(2):
             if self._box.periodic[d] and box_len[d] <= 2.0 * cell_min:
@@ -461,8 +460,7 @@ class Simulation:
                                  f"the largest interaction distance ({cell_min:.4g} m); enlarge the box")
         if sort:
             p.reference = p.positions.copy()
-        origin, length, count = neighbours.cell_grid(p.reference, self._box.lo, self._box.hi, self._box.periodic,
-                                                     CELL_FRACTION * cell_min)
+        origin, length, count = self._cell_grid(p.reference, cell_min)
         keys = neighbours.cell_keys(p.reference, origin, length, count)
         if sort or np.any(np.diff(keys) < 0):
             order = np.argsort(keys, kind="stable")
@@ -485,6 +483,16 @@ class Simulation:
         self.rebuild_count += 1
         self._install_list({"row_start": row_start, "neighbours": nbr, "spring": spring, "flags": flags,
                             "radius_jkr": radius_jkr}, reach)
+
+    def _cell_min(self, radii: np.ndarray, reach: float) -> float:
+        """Smallest cell of the list's grid (m): the largest pair's centre distance within ``reach`` (m)
+        beyond contact, plus the skin."""
+        return 2.0 * (float(radii.max()) if len(radii) else 0.0) + reach + self._skin
+
+    def _cell_grid(self, positions: np.ndarray, cell_min: float):
+        """``neighbours.cell_grid`` of the list for ``positions`` (m) with cells of at least ``cell_min`` (m)."""
+        return neighbours.cell_grid(positions, self._box.lo, self._box.hi, self._box.periodic,
+                                    CELL_FRACTION * cell_min)
 
     def _install_list(self, arrays: dict, reach: float) -> None:
         """Make ``arrays`` (LIST_STATE_KEYS) the Verlet list, with the derived work split."""
