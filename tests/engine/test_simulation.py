@@ -133,6 +133,26 @@ def test_particles_leaving_the_removal_bounds_are_removed_and_counted():
     np.testing.assert_array_equal(sim.ids, [ids[2]])
 
 
+def test_the_rebuild_finds_an_escaped_particle_as_numpy_does():
+    """``state.all_inside`` (the rebuild's fast removal test) agrees with the numpy test it guards, on the
+    bounds themselves, just past them, at infinite bounds and with a NaN coordinate (inside, as numpy has it)."""
+    from powderbed.engine.state import all_inside
+
+    lo, hi = np.array([0.0, -np.inf, -1e-4]), np.array([1e-3, np.inf, 1e-3])
+    rng = np.random.default_rng(1)
+    base = rng.uniform(0.0, 0.9e-3, (200, 3))
+    cases = {"inside": base.copy()}
+    edits = {"on x_max": (17, 0, 1e-3), "on z_min": (5, 2, -1e-4), "past x_max": (17, 0, np.nextafter(1e-3, 1)),
+             "past z_min": (199, 2, np.nextafter(-1e-4, -1)), "NaN": (3, 1, np.nan), "far y": (8, 1, 1e300)}
+    for name, (i, d, value) in edits.items():
+        cases[name] = base.copy()
+        cases[name][i, d] = value
+    for name, positions in cases.items():
+        expected = not np.any((positions < lo) | (positions > hi))
+        assert all_inside(positions, lo, hi) == expected, name
+    assert not all_inside(cases["past x_max"], lo, hi) and all_inside(cases["on x_max"], lo, hi)
+
+
 def test_tangential_spring_survives_rebuilds_and_removal_of_other_particles():
     # a sphere rolling down an incline is held by a static tangential spring; losing it would make it slip
     mat = Material()

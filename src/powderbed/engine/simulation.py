@@ -40,7 +40,7 @@ from powderbed.engine.laws import (
     law_parameters,
     spring_rows,
 )
-from powderbed.engine.state import ParticleArrays
+from powderbed.engine.state import ParticleArrays, all_inside
 from powderbed.engine.structures import PAIR_LIST_STATE_FIELDS, Domain, PairList, StepControls, WallSet
 from powderbed.engine.walls import BladeWall, PlaneWall, wall_arrays, walls_from_arrays
 from powderbed.io.frame import Box, ParticleFrame
@@ -435,10 +435,10 @@ class Simulation:
             previous = (lst.row_start, lst.neighbours, self._p.ids, lst.spring, lst.flags, lst.radius_jkr)
             self._list = None
         p = self._p
-        below = p.positions < self._removal_lo
-        above = p.positions > self._removal_hi
-        inside = ~np.any(below | above, axis=1)
-        if not inside.all():
+        if not all_inside(p.positions, self._removal_lo, self._removal_hi):
+            below = p.positions < self._removal_lo
+            above = p.positions > self._removal_hi
+            inside = ~np.any(below | above, axis=1)
             self.removed_count += int((~inside).sum())
             volume = 4.0 / 3.0 * np.pi * p.radii**3
             # each particle is counted once, at the first bound it crossed in the order x, y, z

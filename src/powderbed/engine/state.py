@@ -26,6 +26,19 @@ def _take_rows(source, index):
     return out
 
 
+@njit(cache=True)
+def all_inside(positions, lo, hi):
+    """True when every position (N, 3) (m) lies within [lo, hi] (3,; m) on each axis; a NaN coordinate
+    counts as inside, as numpy's comparisons have it. One pass, where the numpy test took 0.8 ms of a
+    9 ms list rebuild for 19 000 particles."""
+    for i in range(positions.shape[0]):
+        for d in range(3):
+            x = positions[i, d]
+            if x < lo[d] or x > hi[d]:
+                return False
+    return True
+
+
 def take_rows(array: np.ndarray, index: np.ndarray) -> np.ndarray:
     """``array[index]`` (any shape, indexed along the first axis; ``index`` int or bool), as a new C-contiguous array."""
     index = np.flatnonzero(index) if index.dtype == np.bool_ else index.astype(np.int64, copy=False)
