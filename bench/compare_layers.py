@@ -17,6 +17,9 @@ seed-to-seed scatter of a whole window, which it over-estimates by about sqrt(nu
 for independent strips; the output says which was used). ``--scatter-from-candidate`` takes the
 sd between the single candidate's seeds instead (``scatter_kind`` = "candidate seeds"): for a
 reference with one seed per gamma, e.g. the W = 0.5 mm slice against the medium preset's two seeds.
+``--scatter-from-fidelity PRESET`` takes the scatter stored in ``powderbed/presets/fidelity.json`` for that
+preset, statistic by statistic (there the sd between the preset's own seeds; ``scatter_kind`` = "fidelity
+PRESET"): a seed scale for comparing two single layers, e.g. two variants of one slice with one seed each.
 """
 
 from __future__ import annotations
@@ -72,11 +75,25 @@ def load_study(study_dir: Path) -> tuple[list[dict], list[dict]]:
                      "`powderbed study` output directory or one of its analysed layers/<name>")
 
 
-def compare(reference: list[Path], candidates: dict[str, list[Path]], scatter_from_candidate: bool = False) -> list[dict]:
+def fidelity_scatter(preset: str, path: Path | None = None) -> dict[tuple[float, str], float]:
+    """{(gamma, statistic): scatter} of ``preset``'s records in fidelity.json (default: the packaged one)."""
+    path = path or Path(__file__).resolve().parents[1] / "src" / "powderbed" / "presets" / "fidelity.json"
+    presets = json.loads(path.read_text())["presets"]
+    if preset not in presets:
+        raise SystemExit(f"--scatter-from-fidelity {preset!r}: {path} holds no record of that preset "
+                         f"(it has {', '.join(sorted(presets))})")
+    return {(float(r["gamma_mJ_m2"]), r["statistic"]): float(r["scatter"]) for r in presets[preset]["records"]}
+
+
+def compare(reference: list[Path], candidates: dict[str, list[Path]], scatter_from_candidate: bool = False,
+            scatter_table: dict[tuple[float, str], float] | None = None, scatter_name: str = "") -> list[dict]:
     """One record per gamma and statistic (see the module docstring). ``scatter_from_candidate``: the
     scatter is the sample sd between the single candidate's layers (seeds) where it has 2 or more
     (``scatter_kind`` "candidate seeds"), for a reference with one layer per gamma, e.g. a wider
-    slice with one seed against a preset with two."""
+    slice with one seed against a preset with two. ``scatter_table``: {(gamma, statistic): scatter}
+    (:func:`fidelity_scatter`), used where it has the pair (``scatter_kind`` "fidelity <scatter_name>")."""
+    if scatter_from_candidate and scatter_table is not None:
+        raise SystemExit("give the scatter from the candidate or from fidelity.json, not both")
     if scatter_from_candidate and len(candidates) != 1:
         raise SystemExit("the scatter can come from a candidate only when there is exactly one")
     ref_layers, ref_strips = [], []
@@ -98,7 +115,9 @@ def compare(reference: list[Path], candidates: dict[str, list[Path]], scatter_fr
                 (rows,) = cand.values()
                 own = [v for v in (_value(r, key) for r in rows if float(r["gamma_mJ_m2"]) == gamma)
                        if math.isfinite(v)]
-            if len(own) >= 2:
+            if scatter_table is not None and (gamma, key) in scatter_table:
+                scatter, kind = scatter_table[(gamma, key)], f"fidelity {scatter_name}".rstrip()
+            elif len(own) >= 2:
                 scatter, kind = statistics.stdev(own), "candidate seeds"
             elif len(values) >= 2:
                 scatter, kind = statistics.stdev(values), "seeds"
@@ -141,6 +160,8 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--markdown", action="store_true", help="print a markdown table instead of JSON lines")
     ap.add_argument("--scatter-from-candidate", action="store_true",
                     help="take the scatter from the single candidate's seeds (a reference with one seed per gamma)")
+    ap.add_argument("--scatter-from-fidelity", metavar="PRESET",
+                    help="take the scatter of each statistic from fidelity.json's record of PRESET (its seed sd)")
     ap.add_argument("-o", "--output", type=Path, help="also write the JSON lines to this file")
     ap.add_argument("--write-fidelity", metavar="PRESET",
                     help="store the comparison of the single candidate, which is the preset PRESET, in "
@@ -155,7 +176,8 @@ def main(argv=None) -> list[dict]:
             ap.error(f"--candidate {item!r}: write NAME=STUDY_DIR")
         name, dirs = item.split("=", 1)
         candidates[name] = [Path(d) for d in dirs.split(",")]
-    records = compare(args.reference, candidates, args.scatter_from_candidate)
+    table = fidelity_scatter(args.scatter_from_fidelity) if args.scatter_from_fidelity else None
+    records = compare(args.reference, candidates, args.scatter_from_candidate, table, args.scatter_from_fidelity or "")
     text = "\n".join(json.dumps(r) for r in records)
     if args.output:
         args.output.write_text(text + "\n")

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-from compare_layers import compare, fidelity_records  # noqa: E402
+from compare_layers import compare, fidelity_records, fidelity_scatter  # noqa: E402
 from layer_tables import study_with_layers as _study  # noqa: E402
 
 
@@ -34,6 +34,31 @@ def test_scatter_from_the_candidate_seeds_for_a_single_reference_layer(tmp_path)
     assert phi["medium_z"] == pytest.approx((0.047 - 0.074) / (0.012 / math.sqrt(2)))
     with pytest.raises(SystemExit):
         compare([wide], {"a": [medium], "b": [medium]}, scatter_from_candidate=True)
+
+
+def test_scatter_from_a_stored_fidelity_record_where_it_has_the_statistic(tmp_path):
+    """Two single layers compared in units of a preset's stored seed sd; a statistic the record lacks falls
+    back to the strips, an unknown preset is a clear error naming the presets there are."""
+    import json
+
+    store = tmp_path / "fidelity.json"
+    store.write_text(json.dumps({"presets": {"medium": {"records": [
+        {"gamma_mJ_m2": 0.5, "statistic": "phi_mean", "scatter": 0.0075, "scatter_kind": "candidate seeds"}]}}}))
+    table = fidelity_scatter("medium", store)
+    assert table == {(0.5, "phi_mean"): 0.0075}
+    ref = _strips_without_gamma(_study(tmp_path / "r", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.074, "Sa": 13.9}]),
+                                [0.05, 0.09])
+    (tmp_path / "r" / "strips.csv").write_text("strip,phi_mean,Sa\n0,0.05,10\n1,0.09,12\n")
+    cand = _study(tmp_path / "c", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.065, "Sa": 12.9}])
+    records = {r["statistic"]: r for r in compare([ref], {"ins": [cand]}, scatter_table=table, scatter_name="medium")}
+    assert records["phi_mean"]["scatter_kind"] == "fidelity medium"
+    assert records["phi_mean"]["ins_z"] == pytest.approx((0.065 - 0.074) / 0.0075)
+    assert records["Sa"]["scatter_kind"] == "strips"
+    assert records["Sa"]["ins_z"] == pytest.approx(-1.0 / math.sqrt(2))
+    with pytest.raises(SystemExit, match="holds no record of that preset.*medium"):
+        fidelity_scatter("quick", store)
+    with pytest.raises(SystemExit, match="not both"):
+        compare([ref], {"ins": [cand]}, scatter_from_candidate=True, scatter_table=table)
 
 
 def test_fidelity_keeps_only_the_gammas_the_preset_has_layers_at(tmp_path):
