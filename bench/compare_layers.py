@@ -31,6 +31,8 @@ import math
 import statistics
 from pathlib import Path
 
+#: the fidelity store in the source tree (``--write-fidelity`` writes it, ``--scatter-from-fidelity`` reads it)
+FIDELITY_PATH = Path(__file__).resolve().parents[1] / "src" / "powderbed" / "presets" / "fidelity.json"
 #: the window statistics a miniature must reproduce (layers.csv / strips.csv columns)
 STATISTICS = ("phi_mean", "phi_gap", "exposed_fraction", "window_fill", "Sa", "Sq", "Ssk", "Sku", "Qk_std",
               "Qk_skew", "Qpk_std", "Qpk_skew", "Lambda_mean")
@@ -77,7 +79,7 @@ def load_study(study_dir: Path) -> tuple[list[dict], list[dict]]:
 
 def fidelity_scatter(preset: str, path: Path | None = None) -> dict[tuple[float, str], float]:
     """{(gamma, statistic): scatter} of ``preset``'s records in fidelity.json (default: the packaged one)."""
-    path = path or Path(__file__).resolve().parents[1] / "src" / "powderbed" / "presets" / "fidelity.json"
+    path = path or FIDELITY_PATH
     presets = json.loads(path.read_text())["presets"]
     if preset not in presets:
         raise SystemExit(f"--scatter-from-fidelity {preset!r}: {path} holds no record of that preset "
@@ -205,7 +207,7 @@ def write_fidelity(preset: str, records: list[dict], name: str, summary: str, co
     import powderbed
     from powderbed import atomic
 
-    path = Path(__file__).resolve().parents[1] / "src" / "powderbed" / "presets" / "fidelity.json"
+    path = FIDELITY_PATH
     data = json.loads(path.read_text()) if path.exists() else {"presets": {}}
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                             cwd=path.parent).stdout.strip()

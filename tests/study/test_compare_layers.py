@@ -46,9 +46,8 @@ def test_scatter_from_a_stored_fidelity_record_where_it_has_the_statistic(tmp_pa
         {"gamma_mJ_m2": 0.5, "statistic": "phi_mean", "scatter": 0.0075, "scatter_kind": "candidate seeds"}]}}}))
     table = fidelity_scatter("medium", store)
     assert table == {(0.5, "phi_mean"): 0.0075}
-    ref = _strips_without_gamma(_study(tmp_path / "r", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.074, "Sa": 13.9}]),
-                                [0.05, 0.09])
-    (tmp_path / "r" / "strips.csv").write_text("strip,phi_mean,Sa\n0,0.05,10\n1,0.09,12\n")
+    ref = _study(tmp_path / "r", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.074, "Sa": 13.9}])
+    (ref / "strips.csv").write_text("strip,phi_mean,Sa\n0,0.05,10\n1,0.09,12\n")  # one layer's strips, no gamma
     cand = _study(tmp_path / "c", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.065, "Sa": 12.9}])
     records = {r["statistic"]: r for r in compare([ref], {"ins": [cand]}, scatter_table=table, scatter_name="medium")}
     assert records["phi_mean"]["scatter_kind"] == "fidelity medium"
