@@ -20,6 +20,10 @@ reference with one seed per gamma, e.g. the W = 0.5 mm slice against the medium 
 ``--scatter-from-fidelity PRESET`` takes the scatter stored in ``powderbed/presets/fidelity.json`` for that
 preset, statistic by statistic (there the sd between the preset's own seeds; ``scatter_kind`` = "fidelity
 PRESET"): a seed scale for comparing two single layers, e.g. two variants of one slice with one seed each.
+``--pooled`` compares two variants of one slice that both have 2 or more seeds: the scatter is the
+standard error of the difference of the two means, s_p sqrt(1/n_ref + 1/n_cand), with s_p the sd pooled
+over both variants' seeds (``scatter_kind`` = "pooled seeds", ``dof`` = n_ref + n_cand - 2), so z is
+Student's two-sample t.
 """
 
 from __future__ import annotations
@@ -87,16 +91,27 @@ def fidelity_scatter(preset: str, path: Path | None = None) -> dict[tuple[float,
     return {(float(r["gamma_mJ_m2"]), r["statistic"]): float(r["scatter"]) for r in presets[preset]["records"]}
 
 
+def pooled_standard_error(a: list[float], b: list[float]) -> tuple[float, int]:
+    """(s_p sqrt(1/n_a + 1/n_b), degrees of freedom) of two samples of at least 2 values each: the
+    standard error of mean(b) - mean(a) with one sd s_p pooled over both samples."""
+    dof = len(a) + len(b) - 2
+    pooled_var = ((len(a) - 1) * statistics.variance(a) + (len(b) - 1) * statistics.variance(b)) / dof
+    return math.sqrt(pooled_var * (1.0 / len(a) + 1.0 / len(b))), dof
+
+
 def compare(reference: list[Path], candidates: dict[str, list[Path]], scatter_from_candidate: bool = False,
-            scatter_table: dict[tuple[float, str], float] | None = None, scatter_name: str = "") -> list[dict]:
+            scatter_table: dict[tuple[float, str], float] | None = None, scatter_name: str = "",
+            pooled: bool = False) -> list[dict]:
     """One record per gamma and statistic (see the module docstring). ``scatter_from_candidate``: the
     scatter is the sample sd between the single candidate's layers (seeds) where it has 2 or more
     (``scatter_kind`` "candidate seeds"), for a reference with one layer per gamma, e.g. a wider
     slice with one seed against a preset with two. ``scatter_table``: {(gamma, statistic): scatter}
-    (:func:`fidelity_scatter`), used where it has the pair (``scatter_kind`` "fidelity <scatter_name>")."""
-    if scatter_from_candidate and scatter_table is not None:
-        raise SystemExit("give the scatter from the candidate or from fidelity.json, not both")
-    if scatter_from_candidate and len(candidates) != 1:
+    (:func:`fidelity_scatter`), used where it has the pair (``scatter_kind`` "fidelity <scatter_name>").
+    ``pooled``: the scatter is :func:`pooled_standard_error` of the reference's and the single candidate's
+    layers (``scatter_kind`` "pooled seeds", with ``dof``), so z is the two-sample t."""
+    if sum((scatter_from_candidate, scatter_table is not None, pooled)) > 1:
+        raise SystemExit("give one source of the scatter: the candidate's seeds, fidelity.json or the pooled seeds")
+    if (scatter_from_candidate or pooled) and len(candidates) != 1:
         raise SystemExit("the scatter can come from a candidate only when there is exactly one")
     ref_layers, ref_strips = [], []
     for path in reference:
@@ -113,11 +128,17 @@ def compare(reference: list[Path], candidates: dict[str, list[Path]], scatter_fr
                 continue
             mean = statistics.fmean(values)
             own = []
-            if scatter_from_candidate:
+            if scatter_from_candidate or pooled:
                 (rows,) = cand.values()
                 own = [v for v in (_value(r, key) for r in rows if float(r["gamma_mJ_m2"]) == gamma)
                        if math.isfinite(v)]
-            if scatter_table is not None and (gamma, key) in scatter_table:
+            dof = None
+            if pooled:
+                if len(values) < 2 or len(own) < 2:
+                    raise SystemExit(f"--pooled needs 2 or more layers of each variant at gamma = {gamma:g} "
+                                     f"({key}: {len(values)} in the reference, {len(own)} in the candidate)")
+                (scatter, dof), kind = pooled_standard_error(values, own), "pooled seeds"
+            elif scatter_table is not None and (gamma, key) in scatter_table:
                 scatter, kind = scatter_table[(gamma, key)], f"fidelity {scatter_name}".rstrip()
             elif len(own) >= 2:
                 scatter, kind = statistics.stdev(own), "candidate seeds"
@@ -130,6 +151,9 @@ def compare(reference: list[Path], candidates: dict[str, list[Path]], scatter_fr
                 kind = "strips"
             record = {"gamma_mJ_m2": gamma, "statistic": key, "reference_mean": mean, "reference_values": values,
                       "scatter": scatter, "scatter_kind": kind}
+            if dof is not None:
+                record["dof"] = dof
+                record["candidate_values"] = own
             for name, rows in cand.items():
                 cvals = [v for v in (_value(r, key) for r in rows if float(r["gamma_mJ_m2"]) == gamma)
                          if math.isfinite(v)]
@@ -164,6 +188,9 @@ def main(argv=None) -> list[dict]:
                     help="take the scatter from the single candidate's seeds (a reference with one seed per gamma)")
     ap.add_argument("--scatter-from-fidelity", metavar="PRESET",
                     help="take the scatter of each statistic from fidelity.json's record of PRESET (its seed sd)")
+    ap.add_argument("--pooled", action="store_true",
+                    help="z is the two-sample t of the single candidate against the reference, both with 2 or more "
+                         "seeds: the difference of the means over its standard error with one pooled seed sd")
     ap.add_argument("-o", "--output", type=Path, help="also write the JSON lines to this file")
     ap.add_argument("--write-fidelity", metavar="PRESET",
                     help="store the comparison of the single candidate, which is the preset PRESET, in "
@@ -179,7 +206,8 @@ def main(argv=None) -> list[dict]:
         name, dirs = item.split("=", 1)
         candidates[name] = [Path(d) for d in dirs.split(",")]
     table = fidelity_scatter(args.scatter_from_fidelity) if args.scatter_from_fidelity else None
-    records = compare(args.reference, candidates, args.scatter_from_candidate, table, args.scatter_from_fidelity or "")
+    records = compare(args.reference, candidates, args.scatter_from_candidate, table, args.scatter_from_fidelity or "",
+                      args.pooled)
     text = "\n".join(json.dumps(r) for r in records)
     if args.output:
         args.output.write_text(text + "\n")

@@ -56,8 +56,26 @@ def test_scatter_from_a_stored_fidelity_record_where_it_has_the_statistic(tmp_pa
     assert records["Sa"]["ins_z"] == pytest.approx(-1.0 / math.sqrt(2))
     with pytest.raises(SystemExit, match="holds no record of that preset.*medium"):
         fidelity_scatter("quick", store)
-    with pytest.raises(SystemExit, match="not both"):
+    with pytest.raises(SystemExit, match="one source of the scatter"):
         compare([ref], {"ins": [cand]}, scatter_from_candidate=True, scatter_table=table)
+
+
+def test_pooled_scatter_makes_z_the_two_sample_t_of_two_variants_with_two_seeds_each(tmp_path):
+    """Hand-computed: reference 0.074, 0.056 (var 1.62e-4), candidate 0.065, 0.061 (var 8e-6):
+    s_p^2 = (1.62e-4 + 8e-6) / 2 = 8.5e-5, standard error sqrt(8.5e-5 (1/2 + 1/2)), t = (0.063 - 0.065) / it."""
+    ref = [_study(tmp_path / "r1", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.074}]),
+           _study(tmp_path / "r2", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.056}])]
+    cand = [_study(tmp_path / "c1", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.065}]),
+            _study(tmp_path / "c2", [{"gamma_mJ_m2": 0.5, "phi_mean": 0.061}])]
+    (phi,) = compare(ref, {"ins": cand}, pooled=True)
+    assert phi["scatter_kind"] == "pooled seeds" and phi["dof"] == 2
+    assert phi["scatter"] == pytest.approx(math.sqrt(8.5e-5))
+    assert phi["ins_z"] == pytest.approx((0.063 - 0.065) / math.sqrt(8.5e-5))
+    assert phi["candidate_values"] == [0.065, 0.061]
+    with pytest.raises(SystemExit, match="2 or more layers of each variant.*1 in the candidate"):
+        compare(ref, {"ins": cand[:1]}, pooled=True)
+    with pytest.raises(SystemExit, match="exactly one"):
+        compare(ref, {"a": cand, "b": cand}, pooled=True)
 
 
 def test_fidelity_keeps_only_the_gammas_the_preset_has_layers_at(tmp_path):
