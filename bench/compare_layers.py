@@ -173,8 +173,9 @@ def markdown(records: list[dict], names: list[str]) -> str:
     lines = [head, "|" + "---|" * (4 + len(names))]
     for r in records:
         cells = [f"{r[n]:.4g} ({r[n + '_z']:+.1f})" if math.isfinite(r[n]) else "-" for n in names]
+        kind = r["scatter_kind"] + (f", {r['dof']} dof" if "dof" in r else "")
         lines.append(f"| {r['gamma_mJ_m2']:g} | {r['statistic']} | {r['reference_mean']:.4g} | "
-                     f"{r['scatter']:.2g} ({r['scatter_kind']}) | " + " | ".join(cells) + " |")
+                     f"{r['scatter']:.2g} ({kind}) | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-from compare_layers import compare, fidelity_records, fidelity_scatter  # noqa: E402
+from compare_layers import compare, fidelity_records, fidelity_scatter, markdown  # noqa: E402
 from layer_tables import study_with_layers as _study  # noqa: E402
 
 
@@ -72,6 +72,7 @@ def test_pooled_scatter_makes_z_the_two_sample_t_of_two_variants_with_two_seeds_
     assert phi["scatter"] == pytest.approx(math.sqrt(8.5e-5))
     assert phi["ins_z"] == pytest.approx((0.063 - 0.065) / math.sqrt(8.5e-5))
     assert phi["candidate_values"] == [0.065, 0.061]
+    assert "(pooled seeds, 2 dof)" in markdown([phi], ["ins"])
     with pytest.raises(SystemExit, match="2 or more layers of each variant.*1 in the candidate"):
         compare(ref, {"ins": cand[:1]}, pooled=True)
     with pytest.raises(SystemExit, match="exactly one"):
