@@ -127,11 +127,9 @@ def compare(reference: list[Path], candidates: dict[str, list[Path]], scatter_fr
             if not values:
                 continue
             mean = statistics.fmean(values)
-            own = []
-            if scatter_from_candidate or pooled:
-                (rows,) = cand.values()
-                own = [v for v in (_value(r, key) for r in rows if float(r["gamma_mJ_m2"]) == gamma)
-                       if math.isfinite(v)]
+            cand_values = {name: [v for v in (_value(r, key) for r in rows if float(r["gamma_mJ_m2"]) == gamma)
+                                  if math.isfinite(v)] for name, rows in cand.items()}
+            own = next(iter(cand_values.values())) if scatter_from_candidate or pooled else []
             dof = None
             if pooled:
                 if len(values) < 2 or len(own) < 2:
@@ -154,9 +152,7 @@ def compare(reference: list[Path], candidates: dict[str, list[Path]], scatter_fr
             if dof is not None:
                 record["dof"] = dof
                 record["candidate_values"] = own
-            for name, rows in cand.items():
-                cvals = [v for v in (_value(r, key) for r in rows if float(r["gamma_mJ_m2"]) == gamma)
-                         if math.isfinite(v)]
+            for name, cvals in cand_values.items():
                 cmean = statistics.fmean(cvals) if cvals else math.nan
                 record[name] = cmean
                 if scatter and math.isfinite(scatter):
