@@ -506,6 +506,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         "geometry.width_mm": 0.25,
         "powder.solid_volume_mm3": 0.1875,
     },
+    # the reference slice at half its width (same powder per area, about 9400 particles): its layer
+    # equals the full width's in every statistic of the amount of layer at gamma = 0 and 0.5 mJ/m^2
+    # (docs/validation.md, "Width convergence"), at half the full width's cost: 40 min per cohesive
+    # layer on 2 threads
+    "half_width": {
+        "geometry.width_mm": 0.5,
+        "powder.solid_volume_mm3": 0.375,
+    },
     "quick": {
         "geometry.length_mm": 2.0,
         "geometry.width_mm": 0.2,
@@ -521,8 +529,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 def preset(name: str) -> ScenarioConfig:
-    """The named preset: ``reference`` (SPEC.md 3 as is), ``medium`` (the reference at W = 0.25 mm) or
-    ``quick`` (same physics and phases, small)."""
+    """The named preset: ``reference`` (SPEC.md 3 as is), ``half_width`` (the reference at W = 0.5 mm),
+    ``medium`` (the reference at W = 0.25 mm) or ``quick`` (same physics and phases, small)."""
     if name not in PRESETS:
         raise ConfigError(f"unknown preset '{name}'; available presets: {', '.join(PRESETS)}")
     return ScenarioConfig().with_updates(PRESETS[name])

@@ -7,7 +7,7 @@ from powderbed.cli import main
 from powderbed.config import load_config, preset
 
 
-@pytest.mark.parametrize("name", ["quick", "medium", "reference"])
+@pytest.mark.parametrize("name", ["quick", "medium", "half_width", "reference"])
 def test_config_show_prints_a_config_that_loads_back_equal(name, tmp_path):
     result = CliRunner().invoke(main, ["config", "show", "--preset", name])
     assert result.exit_code == 0

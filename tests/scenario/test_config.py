@@ -46,7 +46,14 @@ def test_medium_preset_is_the_reference_at_a_quarter_of_the_width_with_the_same_
     assert same == ref
 
 
-@pytest.mark.parametrize("name", ["quick", "medium", "reference"])
+def test_half_width_preset_is_the_reference_at_half_the_width_with_the_same_powder_per_area():
+    half, ref = preset("half_width"), preset("reference")
+    assert half.geometry.width_mm == 0.5
+    assert half.powder.solid_volume_mm3 / half.geometry.width_mm == ref.powder.solid_volume_mm3 / ref.geometry.width_mm
+    assert half.with_updates({"geometry.width_mm": 1.0, "powder.solid_volume_mm3": 0.75}) == ref
+
+
+@pytest.mark.parametrize("name", ["quick", "medium", "half_width", "reference"])
 def test_commented_toml_reads_back_identically(name, tmp_path):
     cfg = preset(name)
     text = cfg.to_toml()

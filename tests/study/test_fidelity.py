@@ -53,3 +53,25 @@ def test_the_section_names_every_statistic_outside_the_scatter(measured):
 def test_without_measurements_there_is_no_section(monkeypatch):
     monkeypatch.setattr(fidelity, "_fidelity", lambda: {"presets": {}})
     assert fidelity.fidelity_html(preset("quick").to_toml()) == ""
+
+
+def test_every_packaged_record_is_found_from_its_own_preset():
+    fidelity._fidelity.cache_clear()
+    names = list(fidelity._fidelity()["presets"])
+    assert {"quick", "medium", "half_width"} <= set(names)
+    for name in names:
+        assert fidelity.matching_preset(preset(name).to_toml()) == name
+        assert f"Fidelity of the {name} preset" in fidelity.fidelity_html(preset(name).to_toml())
+
+
+def test_the_half_width_studies_of_the_width_convergence_report_the_half_width_record():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    fidelity._fidelity.cache_clear()
+    for study in ("reference_w050_g05_s1.toml", "insertion/insertion025_w050_g0_s2.toml"):
+        plan = load_study(root / "bench" / "studies" / study)
+        assert fidelity.matching_preset(plan.base_scenario.to_toml()) == "half_width"
+    # a different insertion fraction is another scenario: no record claims it
+    plan = load_study(root / "bench" / "studies" / "insertion" / "insertion035_w050_g05_s2.toml")
+    assert fidelity.matching_preset(plan.base_scenario.to_toml()) is None
