@@ -1,6 +1,7 @@
 """The report's preset-fidelity section (issue 18): which study is a measured preset, what diverges."""
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -56,7 +57,6 @@ def test_without_measurements_there_is_no_section(monkeypatch):
 
 
 def test_every_packaged_record_is_found_from_its_own_preset():
-    fidelity._fidelity.cache_clear()
     names = list(fidelity._fidelity()["presets"])
     assert {"quick", "medium", "half_width"} <= set(names)
     for name in names:
@@ -65,10 +65,7 @@ def test_every_packaged_record_is_found_from_its_own_preset():
 
 
 def test_the_half_width_studies_of_the_width_convergence_report_the_half_width_record():
-    from pathlib import Path
-
     root = Path(__file__).resolve().parents[2]
-    fidelity._fidelity.cache_clear()
     for study in ("reference_w050_g05_s1.toml", "insertion/insertion025_w050_g0_s2.toml"):
         plan = load_study(root / "bench" / "studies" / study)
         assert fidelity.matching_preset(plan.base_scenario.to_toml()) == "half_width"
